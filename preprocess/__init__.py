@@ -1,0 +1,1 @@
+"""preprocess package of the RAP toolkit."""

@@ -1,0 +1,1 @@
+"""Command-line interface of the RAP toolkit (`rap`)."""

@@ -1,0 +1,16 @@
+"""Entry point of the `rap` console script: imports every command module once."""
+
+from __future__ import annotations
+
+from rapcli import (  # noqa: F401  (imported for their command registrations)
+    didactic_cmds,
+    fixtures_cmds,
+    planning_cmds,
+    preprocess_cmds,
+)
+from rapcli.apps import app
+
+__all__ = ["app"]
+
+if __name__ == "__main__":
+    app()

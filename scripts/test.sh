@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# The README's test command: make a virtual environment, install the package with its
+# test tools (CPU torch pinned here only; the package accepts any recent torch), run pytest.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python3 -m venv .venv
+.venv/bin/pip install -q --upgrade pip
+.venv/bin/pip install -q "torch==2.13.0"
+.venv/bin/pip install -q -e ".[dev,tf]"
+.venv/bin/python -m pytest tests
