@@ -1,0 +1,258 @@
+"""Scenario-proto records <-> `Scenario`: the generic decoder, the map-type mapping, the encoder.
+
+The generic decoder reads the parsed protobuf message attribute by attribute. It is the
+reference the fast wire-level decoder (`preprocess.womd_scenario_fast`) is tested against,
+and its fallback when a record's byte layout is not the regular one that decoder expects.
+
+Map types (MapType codes are the tf.Example `roadgraph_samples/type` codes): lanes map to
+LANE_FREEWAY / LANE_SURFACE_STREET / LANE_BIKE, road lines to ROAD_LINE_* by their type,
+road edges to ROAD_EDGE_BOUNDARY / ROAD_EDGE_MEDIAN; stop signs, crosswalks, speed bumps and
+driveways to their own codes. A lane of type UNDEFINED, a road line of type UNKNOWN and a
+road edge of type UNKNOWN have no code of their own and become MapType.UNKNOWN (0), as do
+features with no known oneof member set (docs/formats.md).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from google.protobuf.message import DecodeError
+
+from preprocess import womd_proto
+from preprocess.errors import NotWomdError
+from preprocess.scenario import (
+    WOMD_NUM_STEPS,
+    MapFeatures,
+    MapType,
+    Scenario,
+    SourceFormat,
+    Tracks,
+    TrafficLights,
+)
+from preprocess.womd_checks import RecordPlace, check_scenario
+
+LANE_TYPE_TO_MAP: Final[dict[int, MapType]] = {
+    0: MapType.UNKNOWN,  # TYPE_UNDEFINED
+    1: MapType.LANE_FREEWAY,
+    2: MapType.LANE_SURFACE_STREET,
+    3: MapType.LANE_BIKE,
+}
+ROAD_LINE_TYPE_TO_MAP: Final[dict[int, MapType]] = {
+    0: MapType.UNKNOWN,  # TYPE_UNKNOWN
+    1: MapType.ROAD_LINE_BROKEN_SINGLE_WHITE,
+    2: MapType.ROAD_LINE_SOLID_SINGLE_WHITE,
+    3: MapType.ROAD_LINE_SOLID_DOUBLE_WHITE,
+    4: MapType.ROAD_LINE_BROKEN_SINGLE_YELLOW,
+    5: MapType.ROAD_LINE_BROKEN_DOUBLE_YELLOW,
+    6: MapType.ROAD_LINE_SOLID_SINGLE_YELLOW,
+    7: MapType.ROAD_LINE_SOLID_DOUBLE_YELLOW,
+    8: MapType.ROAD_LINE_PASSING_DOUBLE_YELLOW,
+}
+ROAD_EDGE_TYPE_TO_MAP: Final[dict[int, MapType]] = {
+    0: MapType.UNKNOWN,  # TYPE_UNKNOWN
+    1: MapType.ROAD_EDGE_BOUNDARY,
+    2: MapType.ROAD_EDGE_MEDIAN,
+}
+# MapFeature oneof member -> (sub-message field holding the points, fixed MapType or None
+# when the member's `type` field selects it through one of the tables above).
+_FEATURE_KINDS: Final[dict[str, tuple[str, MapType | dict[int, MapType]]]] = {
+    "lane": ("polyline", LANE_TYPE_TO_MAP),
+    "road_line": ("polyline", ROAD_LINE_TYPE_TO_MAP),
+    "road_edge": ("polyline", ROAD_EDGE_TYPE_TO_MAP),
+    "stop_sign": ("position", MapType.STOP_SIGN),
+    "crosswalk": ("polygon", MapType.CROSSWALK),
+    "speed_bump": ("polygon", MapType.SPEED_BUMP),
+    "driveway": ("polygon", MapType.DRIVEWAY),
+}
+
+
+def map_type_of(kind: str, subtype: int) -> MapType:
+    """MapType of a Scenario-proto map feature.
+
+    Args:
+        kind: the MapFeature oneof member set ("lane", "road_line", ...), or "" for none.
+        subtype: the member's `type` field (lanes, road lines, road edges; else ignored).
+    """
+    if kind not in _FEATURE_KINDS:
+        return MapType.UNKNOWN
+    mapping = _FEATURE_KINDS[kind][1]
+    if isinstance(mapping, MapType):
+        return mapping
+    return mapping.get(subtype, MapType.UNKNOWN)
+
+
+def parse_scenario_message(data: bytes, place: RecordPlace) -> Any:
+    """Parse `data` as a Scenario proto.
+
+    Raises:
+        NotWomdError: the bytes are not a protobuf message, or have no tracks.
+    """
+    try:
+        msg = womd_proto.Scenario.FromString(data)
+    except DecodeError as exc:
+        raise NotWomdError(
+            place.path, f"not a WOMD Scenario proto ({exc})", place.index, place.offset
+        ) from exc
+    if len(msg.tracks) == 0:
+        raise NotWomdError(
+            place.path, "not a WOMD Scenario: the record has no tracks", place.index, place.offset
+        )
+    return msg
+
+
+def decode_scenario_generic(
+    data: bytes, place: RecordPlace, num_steps: int | None = WOMD_NUM_STEPS
+) -> Scenario:
+    """Decode one Scenario-proto record through the protobuf message (the reference path).
+
+    Raises:
+        NotWomdError: not a Scenario proto, or one without tracks.
+        InvalidScenarioError: see `preprocess.womd_checks.check_scenario`.
+    """
+    msg = parse_scenario_message(data, place)
+    steps = len(msg.timestamps_seconds)
+    tracks = _tracks_generic(msg, steps, place)
+    scenario = Scenario(
+        scenario_id=msg.scenario_id,
+        timestamps_s=np.asarray(msg.timestamps_seconds, dtype=np.float64),
+        current_time_index=int(msg.current_time_index),
+        sdc_index=int(msg.sdc_track_index),
+        objects_of_interest=np.asarray(msg.objects_of_interest, dtype=np.int64),
+        tracks_to_predict=np.asarray([p.track_index for p in msg.tracks_to_predict], np.int64),
+        tracks=tracks,
+        map=_map_generic(msg),
+        traffic_lights=traffic_lights_from_messages(msg.dynamic_map_states, steps, place),
+        source=SourceFormat.SCENARIO,
+        extras={"difficulty": np.asarray([p.difficulty for p in msg.tracks_to_predict], np.int64)},
+    )
+    check_scenario(scenario, place, num_steps)
+    return scenario
+
+
+def decode_scenario(
+    data: bytes, place: RecordPlace, num_steps: int | None = WOMD_NUM_STEPS
+) -> Scenario:
+    """Decode one Scenario-proto record (the entry point the reader calls).
+
+    Raises:
+        NotWomdError: not a Scenario proto, or one without tracks.
+        InvalidScenarioError: see `preprocess.womd_checks.check_scenario`.
+    """
+    return decode_scenario_generic(data, place, num_steps)
+
+
+def _tracks_generic(msg: Any, steps: int, place: RecordPlace) -> Tracks:
+    num = len(msg.tracks)
+    cols = np.zeros((num, steps, 9), dtype=np.float64)
+    valid = np.zeros((num, steps), dtype=bool)
+    for i, track in enumerate(msg.tracks):
+        states = track.states
+        if len(states) != steps:
+            raise place.invalid(
+                f"track id {track.id} (track {i}) has {len(states)} states, "
+                f"the scenario has {steps} timestamps"
+            )
+        cols[i] = [
+            (s.center_x, s.center_y, s.center_z, s.length, s.width, s.height, s.heading,
+             s.velocity_x, s.velocity_y)
+            for s in states
+        ]  # fmt: skip
+        valid[i] = [s.valid for s in states]
+    return Tracks(
+        ids=np.asarray([t.id for t in msg.tracks], dtype=np.int64),
+        types=np.asarray([t.object_type for t in msg.tracks], dtype=np.int8),
+        xyz_m=cols[..., 0:3].copy(),
+        size_m=cols[..., 3:6].astype(np.float32),
+        heading_rad=cols[..., 6].astype(np.float32),
+        velocity_mps=cols[..., 7:9].astype(np.float32),
+        valid=valid,
+    )
+
+
+def _map_generic(msg: Any) -> MapFeatures:
+    ids, types, counts, points = [], [], [0], []
+    for feature in msg.map_features:
+        kind = feature.WhichOneof("feature_data") or ""
+        ids.append(feature.id)
+        if kind == "":
+            types.append(MapType.UNKNOWN)
+            counts.append(0)
+            continue
+        sub = getattr(feature, kind)
+        types.append(map_type_of(kind, getattr(sub, "type", 0)))
+        if kind == "stop_sign":
+            pts = [(sub.position.x, sub.position.y, sub.position.z)]
+        else:
+            pts = [(p.x, p.y, p.z) for p in getattr(sub, _FEATURE_KINDS[kind][0])]
+        points.extend(pts)
+        counts.append(len(pts))
+    return MapFeatures(
+        ids=np.asarray(ids, dtype=np.int64),
+        types=np.asarray(types, dtype=np.int8),
+        point_offsets=np.cumsum(counts, dtype=np.int64),
+        points_m=np.asarray(points, dtype=np.float64).reshape(-1, 3),
+    )
+
+
+def traffic_lights_from_messages(
+    dynamic_map_states: Any, steps: int, place: RecordPlace
+) -> TrafficLights:
+    """(T, S) traffic-light arrays from the DynamicMapState messages, S = most signals a step.
+
+    Slots past a step's signals are padded: lane -1, state UNKNOWN, stop point 0, not valid.
+    A record without dynamic_map_states gives S = 0.
+    """
+    if len(dynamic_map_states) not in (0, steps):
+        raise place.invalid(
+            f"{len(dynamic_map_states)} dynamic_map_states, the scenario has {steps} timestamps"
+        )
+    slots = max((len(d.lane_states) for d in dynamic_map_states), default=0)
+    lane_ids = np.full((steps, slots), -1, dtype=np.int64)
+    states = np.zeros((steps, slots), dtype=np.int8)
+    stops = np.zeros((steps, slots, 3), dtype=np.float64)
+    valid = np.zeros((steps, slots), dtype=bool)
+    for t, dyn in enumerate(dynamic_map_states):
+        for s, lane_state in enumerate(dyn.lane_states):
+            point = lane_state.stop_point
+            lane_ids[t, s] = lane_state.lane
+            states[t, s] = lane_state.state
+            stops[t, s] = (point.x, point.y, point.z)
+            valid[t, s] = True
+    return TrafficLights(lane_ids=lane_ids, states=states, stop_points_m=stops, valid=valid)
+
+
+def is_scenario_record(data: bytes) -> bool:
+    """Whether `data` parses as a Scenario proto with at least one track (format detection)."""
+    try:
+        msg = womd_proto.Scenario.FromString(data)
+    except DecodeError:
+        return False
+    return len(msg.tracks) > 0
+
+
+def parse_only(data: bytes) -> None:
+    """Plain protobuf parse of the whole record: the benchmark baseline."""
+    womd_proto.Scenario.FromString(data)
+
+
+def default_place(path: str | Path = "<bytes>") -> RecordPlace:
+    """Make a place for bytes that come from no file (tests, encoders)."""
+    return RecordPlace(path, None, None)
+
+
+__all__ = [
+    "LANE_TYPE_TO_MAP",
+    "ROAD_EDGE_TYPE_TO_MAP",
+    "ROAD_LINE_TYPE_TO_MAP",
+    "WOMD_NUM_STEPS",
+    "decode_scenario",
+    "decode_scenario_generic",
+    "default_place",
+    "is_scenario_record",
+    "map_type_of",
+    "parse_only",
+    "parse_scenario_message",
+    "traffic_lights_from_messages",
+]
