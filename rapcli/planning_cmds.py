@@ -1,5 +1,53 @@
-"""Commands of the `rap` CLI (see rapcli/apps.py for the app objects)."""
+"""Commands of the risk / simulator / planner area: `rap sim ...`, `rap plan`, benchmarks, plots.
+
+Heavy libraries (torch, matplotlib) are imported inside the command functions so that
+`rap --help` stays fast.
+"""
 
 from __future__ import annotations
 
-from rapcli.apps import app  # noqa: F401
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rapcli.apps import sim_app
+
+
+@sim_app.command("generate")
+def sim_generate(
+    split: Annotated[
+        list[str] | None,
+        typer.Option("--split", help="Split(s) to generate: train, val, test (default: all)."),
+    ] = None,
+    cache_dir: Annotated[Path, typer.Option(help="Folder of the cached datasets.")] = Path(
+        "runs/didactic/data"
+    ),
+    size: Annotated[
+        int | None,
+        typer.Option(help="Episodes per split (default: 100000 / 10000 / 30000)."),
+    ] = None,
+    pedestrian_speed_scale: Annotated[
+        float,
+        typer.Option(help="Factor on both pedestrian speeds (0.75 = the paper's test shift)."),
+    ] = 1.0,
+) -> None:
+    """Generate the seeded didactic datasets once and store them (reused afterwards)."""
+    import time
+
+    from rich.console import Console
+
+    from sim.config import SimConfig
+    from sim.dataset import Split, generate_splits
+
+    console = Console()
+    splits = [Split(s) for s in split] if split else list(Split)
+    config = SimConfig(pedestrian_speed_scale=pedestrian_speed_scale)
+    start = time.perf_counter()
+    with console.status("generating didactic datasets..."):
+        paths = generate_splits(splits, config, cache_dir, size)
+    for s, path in paths.items():
+        console.print(f"{s.value}: {path}")
+    console.print(
+        f"done in {time.perf_counter() - start:.1f} s (config hash {config.config_hash()})"
+    )
