@@ -112,21 +112,21 @@ def check_scenario(scenario: Scenario) -> None:
             f"expected {WOMD_NUM_STEPS} steps with current index {WOMD_CURRENT_INDEX}, got "
             f"{tracks.xyz_m.shape[1]} steps, current index {scenario.current_time_index}"
         )
-    finite = (
-        np.isfinite(tracks.xyz_m[..., :2]).all(axis=-1)
-        & np.isfinite(tracks.heading_rad)
-        & np.isfinite(tracks.velocity_mps).all(axis=-1)
-        & np.isfinite(tracks.size_m[..., :2]).all(axis=-1)
-    )
-    bad = tracks.valid & ~finite
+    # One sum per state: a NaN or inf anywhere in it makes the sum non-finite (cheap, one pass).
+    total = tracks.xyz_m[..., 0] + tracks.xyz_m[..., 1] + tracks.heading_rad
+    total = total + tracks.velocity_mps[..., 0] + tracks.velocity_mps[..., 1]
+    total = total + tracks.size_m[..., 0] + tracks.size_m[..., 1]
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad = tracks.valid & ~np.isfinite(total)
     if bad.any():
         a, t = np.argwhere(bad)[0]
         raise BadScenarioError(
             f"NaN coordinates: track id {int(tracks.ids[a])} (index {int(a)}) step {int(t)} "
             f"is marked valid but not finite ({int(bad.sum())} such states)"
         )
-    map_bad = ~np.isfinite(scenario.map.points_m[:, :2]).all(axis=-1)
-    if map_bad.any():
+    pts = scenario.map.points_m
+    if not np.isfinite(pts[:, 0] + pts[:, 1]).all():
+        map_bad = ~np.isfinite(pts[:, 0] + pts[:, 1])
         p = int(np.argmax(map_bad))
         f = int(np.searchsorted(scenario.map.point_offsets, p, side="right") - 1)
         raise BadScenarioError(
