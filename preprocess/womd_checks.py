@@ -78,6 +78,10 @@ def check_scenario(
 
 def _check_finite_states(scenario: Scenario, place: RecordPlace) -> None:
     tracks = scenario.tracks
+    arrays = (tracks.xyz_m, tracks.size_m, tracks.heading_rad, tracks.velocity_mps)
+    # Flat reductions first: numpy reduces over a length-3 last axis ~50x slower.
+    if all(np.isfinite(a).all() for a in arrays):
+        return
     finite = (
         np.isfinite(tracks.xyz_m).all(axis=-1)
         & np.isfinite(tracks.size_m).all(axis=-1)

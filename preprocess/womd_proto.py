@@ -6,10 +6,11 @@ are written here in code (descriptor_pb2.FileDescriptorProto), loaded into a PRI
 descriptor pool (nothing clashes with an installed waymo or TensorFlow package), and turned
 into classes by message_factory.
 
-Only the subset of the Scenario proto that the toolkit reads is declared (DESIGN.md
-section 4, field numbers as in waymo.open_dataset); everything else - lidar and camera data
-(12, 13), lane neighbours and boundaries (LaneCenter 11-14), the empty top-level field 3 of
-the real interactive record - is kept as unknown fields, which protobuf tolerates. Enum
+Only the subset of the Scenario proto that the toolkit reads, plus lane topology, is
+declared (DESIGN.md section 4, field numbers as in waymo.open_dataset), so a plain parse does
+the work an official-package user's parse does; everything else - lidar and camera data
+(12, 13), the empty top-level field 3 of the real interactive record - is kept as unknown
+fields, which protobuf tolerates. Enum
 fields are declared as int32 (the same varint on the wire) so an unexpected code is kept, not
 dropped into the unknown fields.
 
@@ -104,11 +105,25 @@ def _scenario_file() -> descriptor_pb2.FileDescriptorProto:
     _message(fp, "RequiredPrediction", [
         _field("track_index", 1, _OPT, i32), _field("difficulty", 2, _OPT, i32),
     ])  # fmt: skip
+    _message(fp, "BoundarySegment", [
+        _field("lane_start_index", 1, _OPT, i32), _field("lane_end_index", 2, _OPT, i32),
+        _field("boundary_feature_id", 3, _OPT, i64), _field("boundary_type", 4, _OPT, i32),
+    ])  # fmt: skip
+    _message(fp, "LaneNeighbor", [
+        _field("feature_id", 1, _OPT, i64), _field("self_start_index", 2, _OPT, i32),
+        _field("self_end_index", 3, _OPT, i32), _field("neighbor_start_index", 4, _OPT, i32),
+        _field("neighbor_end_index", 5, _OPT, i32),
+        _field("boundaries", 6, _REP, msg, p + "BoundarySegment"),
+    ])  # fmt: skip
     _message(fp, "LaneCenter", [
         _field("speed_limit_mph", 1, _OPT, dbl), _field("type", 2, _OPT, i32),
         _field("interpolating", 3, _OPT, boo), _field("polyline", 8, _REP, msg, p + "MapPoint"),
         _field("entry_lanes", 9, _REP, i64, packed=True),
         _field("exit_lanes", 10, _REP, i64, packed=True),
+        _field("left_neighbors", 11, _REP, msg, p + "LaneNeighbor"),
+        _field("right_neighbors", 12, _REP, msg, p + "LaneNeighbor"),
+        _field("left_boundaries", 13, _REP, msg, p + "BoundarySegment"),
+        _field("right_boundaries", 14, _REP, msg, p + "BoundarySegment"),
     ])  # fmt: skip
     for name in ("RoadLine", "RoadEdge"):
         _message(fp, name, [

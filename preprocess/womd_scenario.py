@@ -1,8 +1,10 @@
-"""Scenario-proto records <-> `Scenario`: the generic decoder, the map-type mapping, the encoder.
+"""Scenario-proto records <-> `Scenario`: decoders, the map-type mapping, the encoder.
 
-The generic decoder reads the parsed protobuf message attribute by attribute. It is the
-reference the fast wire-level decoder (`preprocess.womd_scenario_fast`) is tested against,
-and its fallback when a record's byte layout is not the regular one that decoder expects.
+`decode_scenario` takes the fast wire-level decoder (`preprocess.womd_scenario_fast`, about
+3 ms for a real record) and falls back to the generic decoder, which reads the parsed
+protobuf message attribute by attribute (20-30 ms), when a record's byte layout is not the
+regular one the fast decoder handles. The generic decoder is also the reference the fast one
+is tested against.
 
 Map types (MapType codes are the tf.Example `roadgraph_samples/type` codes): lanes map to
 LANE_FREEWAY / LANE_SURFACE_STREET / LANE_BIKE, road lines to ROAD_LINE_* by their type,
@@ -32,6 +34,8 @@ from preprocess.scenario import (
     TrafficLights,
 )
 from preprocess.womd_checks import RecordPlace, check_scenario
+from preprocess.womd_scenario_fast import decode_scenario_fast
+from preprocess.womd_wire import WireLayoutError
 
 LANE_TYPE_TO_MAP: Final[dict[int, MapType]] = {
     0: MapType.UNKNOWN,  # TYPE_UNDEFINED
@@ -140,7 +144,14 @@ def decode_scenario(
         NotWomdError: not a Scenario proto, or one without tracks.
         InvalidScenarioError: see `preprocess.womd_checks.check_scenario`.
     """
-    return decode_scenario_generic(data, place, num_steps)
+    try:
+        scenario = decode_scenario_fast(data, place)
+    except (WireLayoutError, IndexError, ValueError):
+        # Not the regular layout (or not a Scenario at all): the protobuf path decodes it,
+        # or names what is wrong with it.
+        return decode_scenario_generic(data, place, num_steps)
+    check_scenario(scenario, place, num_steps)
+    return scenario
 
 
 def _tracks_generic(msg: Any, steps: int, place: RecordPlace) -> Tracks:
@@ -256,3 +267,112 @@ __all__ = [
     "parse_scenario_message",
     "traffic_lights_from_messages",
 ]
+
+
+_MAP_TYPE_TO_FEATURE: Final[dict[MapType, tuple[str, int]]] = {
+    **{code: ("lane", sub) for sub, code in LANE_TYPE_TO_MAP.items() if code != MapType.UNKNOWN},
+    **{code: ("road_line", sub) for sub, code in ROAD_LINE_TYPE_TO_MAP.items() if sub},
+    **{code: ("road_edge", sub) for sub, code in ROAD_EDGE_TYPE_TO_MAP.items() if sub},
+    MapType.UNKNOWN: ("lane", 0),  # decodes back to UNKNOWN (see the module docstring)
+    MapType.STOP_SIGN: ("stop_sign", 0),
+    MapType.CROSSWALK: ("crosswalk", 0),
+    MapType.SPEED_BUMP: ("speed_bump", 0),
+    MapType.DRIVEWAY: ("driveway", 0),
+}
+
+
+def encode_scenario_proto(scenario: Scenario) -> bytes:
+    """Serialize a `Scenario` as a WOMD Scenario proto (deterministic bytes).
+
+    Valid states carry every field; invalid states carry only their non-zero fields and
+    `valid: false`, as WOMD writes them (11 bytes: center_z and valid), so records of both
+    state lengths exercise the decoders. Decoding the bytes gives back `scenario` exactly
+    (all dtypes in `Scenario` are wide enough), except that traffic-light slots beyond the
+    most signals of any step are dropped. `extras["difficulty"]`, when present, gives the
+    tracks_to_predict difficulties.
+
+    Raises:
+        ValueError: a stop sign without exactly one point, or an unknown map type.
+    """
+    msg = womd_proto.Scenario()
+    msg.scenario_id = scenario.scenario_id
+    msg.timestamps_seconds.extend(scenario.timestamps_s.tolist())
+    msg.current_time_index = scenario.current_time_index
+    msg.sdc_track_index = scenario.sdc_index
+    msg.objects_of_interest.extend(scenario.objects_of_interest.tolist())
+    difficulty = scenario.extras.get("difficulty")
+    difficulties = (
+        np.asarray(difficulty).tolist()
+        if difficulty is not None
+        else [0] * len(scenario.tracks_to_predict)
+    )
+    for index, level in zip(scenario.tracks_to_predict.tolist(), difficulties, strict=True):
+        msg.tracks_to_predict.add(track_index=index, difficulty=level)
+    _encode_tracks(scenario.tracks, msg)
+    _encode_map(scenario.map, msg)
+    lights = scenario.traffic_lights
+    for t in range(lights.valid.shape[0]):
+        dyn = msg.dynamic_map_states.add()
+        for s in np.flatnonzero(lights.valid[t]).tolist():
+            x, y, z = lights.stop_points_m[t, s].tolist()
+            dyn.lane_states.add(
+                lane=int(lights.lane_ids[t, s]),
+                state=int(lights.states[t, s]),
+                stop_point=womd_proto.MapPoint(x=x, y=y, z=z),
+            )
+    return bytes(msg.SerializeToString(deterministic=True))
+
+
+def _encode_tracks(tracks: Tracks, msg: Any) -> None:
+    names = (
+        "center_x", "center_y", "center_z", "length", "width", "height", "heading",
+        "velocity_x", "velocity_y",
+    )  # fmt: skip
+    values = np.concatenate(
+        [
+            tracks.xyz_m,
+            tracks.size_m.astype(np.float64),
+            tracks.heading_rad[..., None].astype(np.float64),
+            tracks.velocity_mps.astype(np.float64),
+        ],
+        axis=-1,
+    ).tolist()
+    for i in range(tracks.ids.shape[0]):
+        track = msg.tracks.add(id=int(tracks.ids[i]), object_type=int(tracks.types[i]))
+        for t, row in enumerate(values[i]):
+            state = track.states.add()
+            if tracks.valid[i, t]:
+                for name, value in zip(names, row, strict=True):
+                    setattr(state, name, value)
+                state.valid = True
+            else:
+                for name, value in zip(names, row, strict=True):
+                    if value != 0.0:
+                        setattr(state, name, value)
+                state.valid = False
+
+
+def _encode_map(features: MapFeatures, msg: Any) -> None:
+    offsets = features.point_offsets.tolist()
+    points = features.points_m.tolist()
+    for f in range(features.num_features):
+        code = MapType(int(features.types[f]))
+        if code not in _MAP_TYPE_TO_FEATURE:
+            raise ValueError(f"map feature {f}: no Scenario-proto encoding for {code!r}")
+        kind, subtype = _MAP_TYPE_TO_FEATURE[code]
+        feature = msg.map_features.add(id=int(features.ids[f]))
+        sub = getattr(feature, kind)
+        own = points[offsets[f] : offsets[f + 1]]
+        if kind == "stop_sign":
+            if len(own) != 1:
+                raise ValueError(f"map feature {f}: a stop sign has one point, not {len(own)}")
+            sub.position.x, sub.position.y, sub.position.z = own[0]
+            continue
+        if kind in ("lane", "road_line", "road_edge"):
+            sub.type = subtype
+        field_name = _FEATURE_KINDS[kind][0]
+        repeated = getattr(sub, field_name)
+        for x, y, z in own:
+            repeated.add(x=x, y=y, z=z)
+        if not own:
+            sub.SetInParent()  # an empty member must still say which kind it is

@@ -305,3 +305,165 @@ def _traffic_lights(feats: _Features, steps_per_part: list[int]) -> TrafficLight
     stops = np.stack([part_array(n, "float") for n in ("x", "y", "z")], axis=-1)
     stops = np.where(valid[..., None], stops, 0.0).astype(np.float64)
     return TrafficLights(lane_ids=lane_ids, states=states, stop_points_m=stops, valid=valid)
+
+
+def encode_tf_example(
+    scenario: Scenario,
+    agent_slots: int = 128,
+    roadgraph_samples: int | None = None,
+    signal_slots: int = 16,
+) -> bytes:
+    """Serialize a `Scenario` as a WOMD tf.Example (deterministic bytes).
+
+    Args:
+        scenario: the scenario (tracks, map, signals in world coordinates).
+        agent_slots: A, agent slots (128 in WOMD); tracks fill the first slots in order.
+        roadgraph_samples: N, roadgraph sample slots (20000 in WOMD), or None for exactly
+            the map's points.
+        signal_slots: S, traffic-light slots per step (16 in WOMD).
+
+    Coordinates become float32; invalid entries and padding hold -1, as in WOMD. A map
+    feature without points leaves no sample; `roadgraph_samples/dir` is the unit vector to a
+    feature's next point (0 at its last point).
+
+    Raises:
+        ValueError: more tracks, map points or signals per step than slots.
+    """
+    tracks = scenario.tracks
+    num, steps = tracks.valid.shape
+    if num > agent_slots:
+        raise ValueError(f"agent_slots={agent_slots} < {num} tracks")
+    feats: dict[str, tuple[str, list[Any]]] = {}
+    cti = scenario.current_time_index
+    bounds = {"past": (0, cti), "current": (cti, cti + 1), "future": (cti + 1, steps)}
+    valid = np.zeros((agent_slots, steps), dtype=bool)
+    valid[:num] = tracks.valid
+    speed = np.hypot(tracks.velocity_mps[..., 0], tracks.velocity_mps[..., 1])
+    vel_yaw = np.arctan2(tracks.velocity_mps[..., 1], tracks.velocity_mps[..., 0])
+    per_step = {
+        "x": tracks.xyz_m[..., 0], "y": tracks.xyz_m[..., 1], "z": tracks.xyz_m[..., 2],
+        "length": tracks.size_m[..., 0], "width": tracks.size_m[..., 1],
+        "height": tracks.size_m[..., 2], "bbox_yaw": tracks.heading_rad,
+        "velocity_x": tracks.velocity_mps[..., 0], "velocity_y": tracks.velocity_mps[..., 1],
+        "vel_yaw": vel_yaw, "speed": speed,
+    }  # fmt: skip
+    micros = np.round(scenario.timestamps_s * 1e6).astype(np.int64)
+    for part, (lo, hi) in bounds.items():
+        for name, values in per_step.items():
+            slots = np.full((agent_slots, steps), -1.0, dtype=np.float32)
+            slots[:num] = values
+            slots[~valid] = -1.0
+            feats[f"state/{part}/{name}"] = ("float", slots[:, lo:hi].ravel().tolist())
+        feats[f"state/{part}/valid"] = ("int", valid[:, lo:hi].astype(np.int64).ravel().tolist())
+        stamps = np.where(valid, micros[None, :], -1)[:, lo:hi]
+        feats[f"state/{part}/timestamp_micros"] = ("int", stamps.ravel().tolist())
+    slot_flags = _slot_columns(scenario, agent_slots)
+    for key, (kind, values) in slot_flags.items():
+        feats[key] = (kind, values)
+    feats["scenario/id"] = ("bytes", [scenario.scenario_id.encode("utf-8")])
+    feats.update(_roadgraph_features(scenario.map, roadgraph_samples))
+    feats.update(_signal_features(scenario, bounds, micros, signal_slots))
+    example = womd_proto.Example()
+    fmap = example.features.feature
+    for key, (kind, values) in feats.items():
+        if kind == "float":
+            fmap[key].float_list.value.extend(values)
+        elif kind == "int":
+            fmap[key].int64_list.value.extend(values)
+        elif kind == "bytes":
+            fmap[key].bytes_list.value.extend(values)
+        else:
+            raise ValueError(f"unknown feature kind {kind!r}")
+    return bytes(example.SerializeToString(deterministic=True))
+
+
+def _slot_columns(scenario: Scenario, agent_slots: int) -> dict[str, tuple[str, list[Any]]]:
+    tracks = scenario.tracks
+    num = tracks.ids.shape[0]
+
+    def flags(indices: np.ndarray) -> list[int]:
+        out = np.zeros(agent_slots, dtype=np.int64)
+        out[indices] = 1
+        return out.tolist()
+
+    ids = np.full(agent_slots, -1.0, dtype=np.float32)
+    ids[:num] = tracks.ids
+    types = np.full(agent_slots, -1.0, dtype=np.float32)
+    types[:num] = tracks.types
+    difficulty = np.zeros(agent_slots, dtype=np.int64)
+    levels = scenario.extras.get("difficulty")
+    if levels is not None:
+        difficulty[scenario.tracks_to_predict] = np.asarray(levels, dtype=np.int64)
+    return {
+        "state/id": ("float", ids.tolist()),
+        "state/type": ("float", types.tolist()),
+        "state/is_sdc": ("int", flags(np.asarray([scenario.sdc_index]))),
+        "state/tracks_to_predict": ("int", flags(scenario.tracks_to_predict)),
+        "state/objects_of_interest": (
+            "int",
+            flags(np.flatnonzero(np.isin(tracks.ids, scenario.objects_of_interest))),
+        ),
+        "state/difficulty_level": ("int", difficulty.tolist()),
+    }
+
+
+def _roadgraph_features(
+    features: MapFeatures, samples: int | None
+) -> dict[str, tuple[str, list[Any]]]:
+    points = features.points_m.astype(np.float32)
+    count = int(points.shape[0])
+    samples = count if samples is None else samples
+    if count > samples:
+        raise ValueError(f"roadgraph_samples={samples} < {count} map points")
+    owner = np.repeat(np.arange(features.num_features), np.diff(features.point_offsets))
+    direction = np.zeros_like(points)
+    if count > 1:
+        same = owner[1:] == owner[:-1]
+        step = points[1:] - points[:-1]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        unit = np.divide(step, norm, out=np.zeros_like(step), where=norm > 0)
+        direction[:-1][same] = unit[same]
+
+    def padded(values: np.ndarray, fill: float, dtype: type) -> np.ndarray:
+        out = np.full((samples, *values.shape[1:]), fill, dtype=dtype)
+        out[:count] = values
+        return out
+
+    return {
+        "roadgraph_samples/xyz": ("float", padded(points, -1.0, np.float32).ravel().tolist()),
+        "roadgraph_samples/dir": ("float", padded(direction, -1.0, np.float32).ravel().tolist()),
+        "roadgraph_samples/id": ("int", padded(features.ids[owner], -1, np.int64).tolist()),
+        "roadgraph_samples/type": ("int", padded(features.types[owner], -1, np.int64).tolist()),
+        "roadgraph_samples/valid": ("int", padded(np.ones(count), 0, np.int64).tolist()),
+    }
+
+
+def _signal_features(
+    scenario: Scenario, bounds: dict[str, tuple[int, int]], micros: np.ndarray, slots: int
+) -> dict[str, tuple[str, list[Any]]]:
+    lights = scenario.traffic_lights
+    steps = lights.valid.shape[0]
+    shape = (steps, slots)
+    lane = np.full(shape, -1, dtype=np.int64)
+    state = np.full(shape, -1, dtype=np.int64)
+    valid = np.zeros(shape, dtype=np.int64)
+    xyz = np.full((*shape, 3), -1.0, dtype=np.float32)
+    for t in range(steps):
+        used = np.flatnonzero(lights.valid[t])
+        if used.size > slots:
+            raise ValueError(f"signal_slots={slots} < {used.size} signals at step {t}")
+        k = used.size
+        lane[t, :k] = lights.lane_ids[t, used]
+        state[t, :k] = lights.states[t, used]
+        valid[t, :k] = 1
+        xyz[t, :k] = lights.stop_points_m[t, used]
+    out: dict[str, tuple[str, list[Any]]] = {}
+    for part, (lo, hi) in bounds.items():
+        prefix = f"traffic_light_state/{part}"
+        out[f"{prefix}/id"] = ("int", lane[lo:hi].ravel().tolist())
+        out[f"{prefix}/state"] = ("int", state[lo:hi].ravel().tolist())
+        out[f"{prefix}/valid"] = ("int", valid[lo:hi].ravel().tolist())
+        for axis, name in enumerate("xyz"):
+            out[f"{prefix}/{name}"] = ("float", xyz[lo:hi, :, axis].ravel().tolist())
+        out[f"{prefix}/timestamp_micros"] = ("int", micros[lo:hi].tolist())
+    return out

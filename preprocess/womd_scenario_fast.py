@@ -1,0 +1,507 @@
+"""Fast Scenario-proto decoder: Python walks the wire bytes, numpy reads the states.
+
+Python walks the bytes only down to the level of tracks and map features; every
+ObjectState, MapPoint and traffic-signal state is read by numpy, as fixed-stride record
+arrays (see `preprocess.womd_wire`).
+
+It produces exactly the arrays of the generic decoder (`womd_scenario.decode_scenario_generic`,
+tested on the real records and on fixtures with irregular layouts). Anything it does not
+handle - a layout that differs between records of one length, a repeated singular message,
+a field number above 15 inside a state - raises `WireLayoutError`, and
+`womd_scenario.decode_scenario` then takes the generic path for that record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+
+from preprocess.scenario import (
+    MapFeatures,
+    Scenario,
+    SourceFormat,
+    Tracks,
+    TrafficLights,
+)
+from preprocess.womd_checks import RecordPlace
+from preprocess.womd_wire import (
+    FieldSpec,
+    WireLayoutError,
+    compile_layout,
+    decode_layout,
+    read_varint,
+    scan_run,
+    signed64,
+    skip_field,
+)
+
+MAP_POINT: Final[dict[int, FieldSpec]] = {
+    1: FieldSpec("x", "f8"),
+    2: FieldSpec("y", "f8"),
+    3: FieldSpec("z", "f8"),
+}
+OBJECT_STATE: Final[dict[int, FieldSpec]] = {
+    2: FieldSpec("center_x", "f8"),
+    3: FieldSpec("center_y", "f8"),
+    4: FieldSpec("center_z", "f8"),
+    5: FieldSpec("length", "f4"),
+    6: FieldSpec("width", "f4"),
+    7: FieldSpec("height", "f4"),
+    8: FieldSpec("heading", "f4"),
+    9: FieldSpec("velocity_x", "f4"),
+    10: FieldSpec("velocity_y", "f4"),
+    11: FieldSpec("valid", "varint"),
+}
+LANE_STATE: Final[dict[int, FieldSpec]] = {
+    1: FieldSpec("lane", "varint"),
+    2: FieldSpec("state", "varint"),
+    3: FieldSpec("stop_point", "msg", MAP_POINT),
+}
+_STATE_COLUMNS: Final[tuple[str, ...]] = (
+    "center_x", "center_y", "center_z", "length", "width", "height", "heading",
+    "velocity_x", "velocity_y",
+)  # fmt: skip
+
+# MapFeature oneof key byte -> (kind, key byte of the points field, key byte of `type` or 0).
+_FEATURE_KEYS: Final[dict[int, tuple[str, int, int]]] = {
+    0x1A: ("lane", 0x42, 0x10),  # lane 3: polyline 8, type 2
+    0x22: ("road_line", 0x12, 0x08),  # road_line 4: polyline 2, type 1
+    0x2A: ("road_edge", 0x12, 0x08),  # road_edge 5: polyline 2, type 1
+    0x3A: ("stop_sign", 0x12, 0),  # stop_sign 7: position 2
+    0x42: ("crosswalk", 0x0A, 0),  # crosswalk 8: polygon 1
+    0x4A: ("speed_bump", 0x0A, 0),  # speed_bump 9: polygon 1
+    0x52: ("driveway", 0x0A, 0),  # driveway 10: polygon 1
+}
+
+
+class _Runs:
+    """Runs of fixed-stride sub-messages to read, as (destination start, source, count, stride).
+
+    Hot loops append to `items` directly (a method call per run costs more than the scan).
+    """
+
+    def __init__(self, table: np.ndarray | None = None) -> None:
+        self.items: list[tuple[int, int, int, int]] = []
+        self.table = table
+
+    def read(
+        self, data: bytes, schema: dict[int, FieldSpec]
+    ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Per stride: (destination indices, decoded columns)."""
+        table = self.table
+        if table is None:
+            table = np.asarray(self.items, dtype=np.int64).reshape(-1, 4)
+        if table.shape[0] == 0:
+            return []
+        view = memoryview(data)
+        out = []
+        for stride in np.unique(table[:, 3]).tolist():
+            rows = table[table[:, 3] == stride]
+            records = b"".join(
+                [view[src : src + count * stride] for _, src, count, _ in rows.tolist()]
+            )
+            columns = decode_layout(records, compile_layout(records[:stride], schema))
+            counts = rows[:, 2]
+            shift = rows[:, 0] - (np.cumsum(counts) - counts)
+            dest = np.arange(int(counts.sum()), dtype=np.int64) + np.repeat(shift, counts)
+            out.append((dest, columns))
+        return out
+
+
+@dataclass
+class _TopLevel:
+    """Where the top-level Scenario fields lie (byte ranges) and the scalar values."""
+
+    timestamps: list[np.ndarray] = field(default_factory=list)
+    tracks: list[tuple[int, int]] = field(default_factory=list)
+    dynamic: list[tuple[int, int]] = field(default_factory=list)
+    features: list[tuple[int, int]] = field(default_factory=list)
+    predictions: list[tuple[int, int]] = field(default_factory=list)
+    objects_of_interest: list[int] = field(default_factory=list)
+    scenario_id: str = ""
+    sdc_index: int = 0
+    current_time_index: int = 0
+
+
+def decode_scenario_fast(data: bytes, place: RecordPlace) -> Scenario:
+    """Decode a Scenario-proto record from its wire bytes (no check_scenario here).
+
+    Raises:
+        WireLayoutError: the bytes are not in the layout this decoder handles.
+        IndexError: the bytes are truncated or not a protobuf message.
+        InvalidScenarioError: a track's state count differs from the timestamp count.
+    """
+    top = _walk_top(data)
+    if not top.tracks:
+        raise WireLayoutError("no tracks")  # the generic path names the NotWomdError
+    timestamps = np.concatenate(top.timestamps) if top.timestamps else np.zeros(0)
+    steps = int(timestamps.shape[0])
+    predictions = [_read_prediction(data, s, e) for s, e in top.predictions]
+    return Scenario(
+        scenario_id=top.scenario_id,
+        timestamps_s=timestamps,
+        current_time_index=top.current_time_index,
+        sdc_index=top.sdc_index,
+        objects_of_interest=np.asarray(top.objects_of_interest, dtype=np.int64),
+        tracks_to_predict=np.asarray([p[0] for p in predictions], dtype=np.int64),
+        tracks=_read_tracks(data, top.tracks, steps, place),
+        map=_read_map(data, top.features),
+        traffic_lights=_read_signals(data, top.dynamic, steps, place),
+        source=SourceFormat.SCENARIO,
+        extras={"difficulty": np.asarray([p[1] for p in predictions], dtype=np.int64)},
+    )
+
+
+def _walk_top(data: bytes) -> _TopLevel:
+    top = _TopLevel()
+    pos, end = 0, len(data)
+    while pos < end:
+        key = data[pos]
+        if key >= 0x80:
+            key, pos = read_varint(data, pos)
+        else:
+            pos += 1
+        if key in (0x42, 0x12, 0x3A, 0x5A):  # map_features, tracks, dynamic states, ttp
+            length, pos = read_varint(data, pos)
+            span = (pos, pos + length)
+            pos += length
+            if key == 0x42:
+                top.features.append(span)
+            elif key == 0x12:
+                top.tracks.append(span)
+            elif key == 0x3A:
+                top.dynamic.append(span)
+            else:
+                top.predictions.append(span)
+        elif key == 0x09:  # timestamps_seconds, unpacked doubles: one strided read
+            count, _ = _scan_fixed(data, pos - 1, end, 9)
+            top.timestamps.append(_strided(data, pos, count, 9, "<f8"))
+            pos += count * 9 - 1
+        elif key == 0x0A:  # timestamps_seconds, packed
+            length, pos = read_varint(data, pos)
+            top.timestamps.append(np.frombuffer(data, "<f8", length // 8, pos).copy())
+            pos += length
+        elif key == 0x2A:
+            length, pos = read_varint(data, pos)
+            top.scenario_id = data[pos : pos + length].decode("utf-8")
+            pos += length
+        elif key == 0x30:
+            value, pos = read_varint(data, pos)
+            top.sdc_index = signed64(value)
+        elif key == 0x50:
+            value, pos = read_varint(data, pos)
+            top.current_time_index = signed64(value)
+        elif key == 0x20:
+            value, pos = read_varint(data, pos)
+            top.objects_of_interest.append(signed64(value))
+        elif key == 0x22:  # objects_of_interest, packed
+            length, pos = read_varint(data, pos)
+            stop = pos + length
+            while pos < stop:
+                value, pos = read_varint(data, pos)
+                top.objects_of_interest.append(signed64(value))
+        else:
+            pos = skip_field(data, pos, key & 7)
+    if pos != end:
+        raise WireLayoutError("last field runs past the end of the record")
+    return top
+
+
+def _scan_fixed(data: bytes, start: int, end: int, stride: int) -> tuple[int, int]:
+    """Run of one-byte-key fixed-width fields (key at `start`); return (count, stride)."""
+    limit = start + ((end - start) // stride) * stride
+    keys = data[start:limit:stride]
+    return len(keys) - len(keys.lstrip(keys[:1])), stride
+
+
+def _strided(data: bytes, offset: int, count: int, stride: int, fmt: str) -> np.ndarray:
+    return np.ndarray((count,), dtype=fmt, buffer=data, offset=offset, strides=(stride,)).copy()
+
+
+def _read_prediction(data: bytes, pos: int, end: int) -> tuple[int, int]:
+    track_index = difficulty = 0
+    while pos < end:
+        key = data[pos]
+        pos += 1
+        if key == 0x08:
+            value, pos = read_varint(data, pos)
+            track_index = signed64(value)
+        elif key == 0x10:
+            value, pos = read_varint(data, pos)
+            difficulty = signed64(value)
+        else:
+            pos = skip_field(data, pos, key & 7)
+    return track_index, difficulty
+
+
+def _read_tracks(
+    data: bytes, spans: list[tuple[int, int]], steps: int, place: RecordPlace
+) -> Tracks:
+    num = len(spans)
+    ids = np.zeros(num, dtype=np.int64)
+    types = np.zeros(num, dtype=np.int8)
+    first = np.zeros(num, dtype=np.int64)  # where each track's states start
+    for i, (pos, end) in enumerate(spans):
+        track_id = object_type = 0
+        while pos < end:
+            key = data[pos]
+            if key == 0x1A:  # the states come last (fields are written in number order)
+                break
+            if key == 0x08:
+                value, pos = read_varint(data, pos + 1)
+                track_id = signed64(value)
+            elif key == 0x10:
+                value, pos = read_varint(data, pos + 1)
+                object_type = signed64(value)
+            else:
+                if key >= 0x80:
+                    raise WireLayoutError("track field number above 15")
+                pos = skip_field(data, pos + 1, key & 7)
+        ids[i] = track_id
+        types[i] = object_type
+        first[i] = pos
+    runs = _Runs(_state_runs(data, first, np.asarray(spans, dtype=np.int64)[:, 1], steps))
+    groups = runs.read(data, OBJECT_STATE)
+    total = num * steps
+    xyz = _gather_into(np.zeros((total, 3)), groups, ("center_x", "center_y", "center_z"))
+    size = _gather_into(np.zeros((total, 3), np.float32), groups, ("length", "width", "height"))
+    heading = _gather_into(np.zeros(total, np.float32), groups, ("heading",))
+    velocity = _gather_into(np.zeros((total, 2), np.float32), groups, ("velocity_x", "velocity_y"))
+    valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
+    return Tracks(
+        ids=ids,
+        types=types,
+        xyz_m=xyz.reshape(num, steps, 3),
+        size_m=size.reshape(num, steps, 3),
+        heading_rad=heading.reshape(num, steps),
+        velocity_mps=velocity.reshape(num, steps, 2),
+        valid=(valid != 0).reshape(num, steps),
+    )
+
+
+def _state_runs(data: bytes, first: np.ndarray, ends: np.ndarray, steps: int) -> np.ndarray:
+    """Find the runs of equal-length ObjectStates of all tracks: a (R, 4) table for `_Runs`.
+
+    Follows every track's chain of states in lockstep, one numpy step per time step (each
+    state's length byte says where the next one starts): 91 small vector operations instead
+    of a Python loop per state or per run.
+
+    Args:
+        data: the record.
+        first: (A,) byte position of each track's first state key.
+        ends: (A,) end of each track.
+        steps: T, the states each track must hold.
+
+    Raises:
+        WireLayoutError: a track whose states are not T one-byte-length states ending its
+            bytes (the generic path then reports what is wrong).
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    starts = np.empty((first.shape[0], steps), dtype=np.int64)
+    pos = first.copy()
+    for t in range(steps):
+        starts[:, t] = pos
+        pos += buf[pos + 1]
+        pos += 2
+    if not np.array_equal(pos, ends):
+        raise WireLayoutError("tracks whose states do not end them after T steps")
+    lengths = buf[starts + 1]
+    if (lengths >= 0x80).any() or not (buf[starts] == 0x1A).all():
+        raise WireLayoutError("ObjectStates not in one-byte-length layout")
+    flat = lengths.ravel()
+    new_run = np.ones(flat.shape[0], dtype=bool)
+    new_run[1:] = flat[1:] != flat[:-1]
+    new_run[::steps] = True  # a run never crosses into the next track
+    run_at = np.flatnonzero(new_run)
+    counts = np.diff(np.append(run_at, flat.shape[0]))
+    return np.stack(
+        [run_at, starts.ravel()[run_at], counts, flat[run_at].astype(np.int64) + 2], axis=1
+    )
+
+
+def _gather_into(
+    out: np.ndarray,
+    groups: list[tuple[np.ndarray, dict[str, np.ndarray]]],
+    names: tuple[str, ...],
+) -> np.ndarray:
+    """Write the decoded columns `names` into `out` (total,) or (total, len(names)) rows.
+
+    A field absent from a group's layout stays as `out` holds it (zeros: the proto2
+    default). A group covering every row (destinations 0..total-1, e.g. all MapPoints of a
+    record) is copied without any scatter.
+    """
+    total = out.shape[0]
+    for dest, columns in groups:
+        present = [(j, columns[name]) for j, name in enumerate(names) if name in columns]
+        if not present:
+            continue
+        if out.ndim == 1:
+            if dest.shape[0] == total:  # destinations increase, so this is 0..total-1
+                out[:] = present[0][1]
+            else:
+                out[dest] = present[0][1]
+            continue
+        if dest.shape[0] == total:
+            for j, column in present:
+                out[:, j] = column
+            continue
+        fill = np.empty if len(present) == len(names) else np.zeros
+        block = fill((dest.shape[0], len(names)), dtype=out.dtype)
+        for j, column in present:
+            block[:, j] = column
+        out[dest] = block  # one row scatter: per-column fancy scatters cost more
+    return out
+
+
+def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
+    """All map features: ids, MapType codes, point offsets and points.
+
+    The loops are written out (no helper calls per field): a call costs about as much as the
+    work of a field, and a record has ~300 features with ~6 fields each.
+    """
+    type_codes = _map_type_table()
+    num = len(spans)
+    ids = np.zeros(num, dtype=np.int64)
+    types = np.zeros(num, dtype=np.int8)
+    counts = np.zeros(num + 1, dtype=np.int64)
+    runs: list[tuple[int, int, int, int]] = []
+    total = 0
+    for f, (pos, end) in enumerate(spans):
+        feature_id = 0
+        member = body = body_end = 0
+        while pos < end:
+            key = data[pos]
+            pos += 1
+            if key == 0x08:
+                value, pos = read_varint(data, pos)
+                feature_id = value - (1 << 64) if value >= 1 << 63 else value
+            elif key in _FEATURE_KEYS:
+                if member:
+                    raise WireLayoutError("map feature with more than one oneof member")
+                member = key
+                length = data[pos]
+                if length < 0x80:
+                    pos += 1
+                else:
+                    length, pos = read_varint(data, pos)
+                body, body_end = pos, pos + length
+                pos = body_end
+            else:
+                if key >= 0x80:
+                    raise WireLayoutError("map feature field number above 15")
+                pos = skip_field(data, pos, key & 7)
+        ids[f] = feature_id
+        if not member:
+            continue
+        _, points_key, type_key = _FEATURE_KEYS[member]
+        subtype = points = 0
+        pos = body
+        while pos < body_end:
+            key = data[pos]
+            if key == points_key:  # a run of equal-length MapPoints (scan_run, inlined)
+                if member == 0x3A and points:
+                    raise WireLayoutError("stop sign with a repeated position")
+                length = data[pos + 1]
+                if length >= 0x80:
+                    raise WireLayoutError("MapPoint of 128 bytes or more")
+                stride = length + 2
+                limit = pos + ((body_end - pos) // stride) * stride
+                keys = data[pos:limit:stride]
+                lengths = data[pos + 1 : limit : stride]
+                count = min(
+                    len(keys) - len(keys.lstrip(keys[:1])),
+                    len(lengths) - len(lengths.lstrip(lengths[:1])),
+                )
+                if count == 0 or (member == 0x3A and count != 1):
+                    raise WireLayoutError("irregular points field")
+                runs.append((total + points, pos, count, stride))
+                points += count
+                pos += count * stride
+            elif key == type_key:
+                value, pos = read_varint(data, pos + 1)
+                subtype = value - (1 << 64) if value >= 1 << 63 else value
+            elif key < 0x80:
+                wire_type = key & 7
+                pos += 1
+                if wire_type == 2:  # lane neighbours, boundaries, entry/exit lanes
+                    length = data[pos]
+                    if length < 0x80:
+                        pos += length + 1
+                    else:
+                        length, pos = read_varint(data, pos)
+                        pos += length
+                else:
+                    pos = skip_field(data, pos, wire_type)
+            else:
+                raise WireLayoutError("map feature field number above 15")
+        if member == 0x3A and points == 0:
+            points = 1  # an unset position reads as the point (0, 0, 0), as in protobuf
+        types[f] = type_codes.get((member, subtype), 0)
+        counts[f + 1] = points
+        total += points
+    groups = _Runs(np.asarray(runs, dtype=np.int64).reshape(-1, 4)).read(data, MAP_POINT)
+    points_m = _gather_into(np.zeros((total, 3)), groups, ("x", "y", "z"))
+    return MapFeatures(ids=ids, types=types, point_offsets=np.cumsum(counts), points_m=points_m)
+
+
+_TYPE_TABLE: dict[tuple[int, int], int] = {}
+
+
+def _map_type_table() -> dict[tuple[int, int], int]:
+    """(oneof key byte, subtype) -> MapType code, from the one mapping in womd_scenario."""
+    if not _TYPE_TABLE:
+        from preprocess.womd_scenario import map_type_of  # imported late: it imports us
+
+        for key, (kind, _, type_key) in _FEATURE_KEYS.items():
+            for subtype in range(16) if type_key else (0,):
+                _TYPE_TABLE[(key, subtype)] = int(map_type_of(kind, subtype))
+    return _TYPE_TABLE
+
+
+def _read_signals(
+    data: bytes, spans: list[tuple[int, int]], steps: int, place: RecordPlace
+) -> TrafficLights:
+    if len(spans) not in (0, steps):
+        raise place.invalid(f"{len(spans)} dynamic_map_states, the scenario has {steps} timestamps")
+    per_step: list[list[tuple[int, int, int, int]]] = []  # (slot, src, count, stride)
+    slots = 0
+    for pos, end in spans:
+        runs_here = []
+        slot = 0
+        while pos < end:
+            key = data[pos]
+            if key == 0x0A:
+                count, stride = scan_run(data, pos, end)
+                runs_here.append((slot, pos, count, stride))
+                slot += count
+                pos += count * stride
+            else:
+                if key >= 0x80:
+                    raise WireLayoutError("dynamic map state field number above 15")
+                pos = skip_field(data, pos + 1, key & 7)
+        per_step.append(runs_here)
+        slots = max(slots, slot)
+    runs = _Runs()
+    for t, runs_here in enumerate(per_step):
+        for slot, src, count, stride in runs_here:
+            runs.items.append((t * slots + slot, src, count, stride))
+    groups = runs.read(data, LANE_STATE)
+    total = steps * slots
+    valid = np.zeros(total, dtype=bool)
+    for dest, _ in groups:
+        valid[dest] = True
+    # Padding slots: lane -1, state UNKNOWN, stop point 0, not valid (as the generic path).
+    lane_ids = _gather_into(np.zeros(total, np.int64), groups, ("lane",))
+    states = _gather_into(np.zeros(total, np.int64), groups, ("state",))
+    stops = _gather_into(np.zeros((total, 3)), groups, ("x", "y", "z"))
+    return TrafficLights(
+        lane_ids=np.where(valid, lane_ids, -1).reshape(steps, slots),
+        states=states.astype(np.int8).reshape(steps, slots),
+        stop_points_m=stops.reshape(steps, slots, 3),
+        valid=valid.reshape(steps, slots),
+    )
+
+
+__all__ = ["decode_scenario_fast"]
