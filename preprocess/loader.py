@@ -107,7 +107,7 @@ class SampleBatch:
         return np.stack([c * x - s * y, s * x + c * y], axis=-1) + origin
 
     def to_torch(self) -> TorchSampleBatch:
-        """Convert to torch tensors (CPU, sharing memory with the numpy arrays; masks bool)."""
+        """Convert to torch tensors on the CPU (masks as bool; read-only Arrow buffers copied)."""
         import torch
 
         out: dict[str, Any] = {}
@@ -116,7 +116,10 @@ class SampleBatch:
             if isinstance(value, np.ndarray):
                 if value.dtype == np.uint8 and f.name != "agent_flags":
                     value = value.astype(bool)
-                out[f.name] = torch.from_numpy(np.ascontiguousarray(value))
+                value = np.ascontiguousarray(value)
+                if not value.flags.writeable:  # zero-copy Arrow buffers are read-only
+                    value = value.copy()
+                out[f.name] = torch.from_numpy(value)
             else:
                 out[f.name] = value
         return TorchSampleBatch(**out)

@@ -478,28 +478,21 @@ def render_summary(summary: Summary, console: Any = None) -> None:
 
     console = console or Console(stderr=True)
     table = Table(title=f"rap preprocess -> {summary.out_dir}")
-    for col in (
-        "shard",
-        "status",
-        "format",
-        "records",
-        "samples",
-        "skips",
-        "bytes/sample",
-        "ms/record",
-    ):
-        table.add_column(
-            col, justify="right" if col not in ("shard", "status", "format", "skips") else "left"
-        )
+    table.add_column("shard", overflow="fold", min_width=16)
+    table.add_column("status")
+    for col in ("records", "samples"):
+        table.add_column(col, justify="right")
+    table.add_column("skips", overflow="fold")
+    table.add_column("KB/sample", justify="right")
+    table.add_column("ms/record", justify="right")
     for r in summary.reports:
-        per_sample = f"{r.bytes / r.samples / 1e3:.1f} KB" if r.samples else "-"
+        per_sample = f"{r.bytes / r.samples / 1e3:.1f}" if r.samples else "-"
         ms = f"{1e3 * r.timings_s.get('total', 0.0) / r.records:.1f}" if r.records else "-"
         skips = ", ".join(f"{k} {v}" for k, v in r.skips.items()) or "-"
         style = "red" if r.status == "failed" else None
         table.add_row(
             r.shard,
             r.status,
-            r.format or "-",
             str(r.records),
             str(r.samples),
             skips,
