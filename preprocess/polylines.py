@@ -71,32 +71,34 @@ def resample_polylines(
     num_features = counts.shape[0]
     if num_features == 0 or counts.sum() == 0:
         return np.zeros((0, 2), np.float64), np.zeros(num_features + 1, np.int64)
-    # Extended point list: each closed polyline gets its first point appended.
-    ext_counts = counts + closed
-    ext_offsets = np.concatenate([[0], np.cumsum(ext_counts)])
-    feat_of_ext = np.repeat(np.arange(num_features), ext_counts)
-    local = np.arange(ext_offsets[-1]) - ext_offsets[feat_of_ext]
-    local = np.where(local >= counts[feat_of_ext], 0, local)  # the appended closing point
-    pts = np.asarray(points_xy_m, dtype=np.float64)[offsets[feat_of_ext] + local]
-    # Arc length within each polyline.
-    seg = np.zeros(pts.shape[0])
-    seg[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1)
-    seg[ext_offsets[:-1][ext_counts > 0]] = 0.0  # no segment across polyline boundaries
-    cum = np.cumsum(seg)
-    start_cum = np.where(ext_counts > 0, cum[np.minimum(ext_offsets[:-1], pts.shape[0] - 1)], 0.0)
-    arc = cum - start_cum[feat_of_ext]
-    length = np.zeros(num_features)
+    pts = np.asarray(points_xy_m, dtype=np.float64)
+    if closed.any():  # extended point list: each closed polyline gets its first point appended
+        ext_counts = counts + closed
+        ext_offsets = np.concatenate([[0], np.cumsum(ext_counts)])
+        feat_of_ext = np.repeat(np.arange(num_features), ext_counts)
+        local = np.arange(ext_offsets[-1]) - ext_offsets[feat_of_ext]
+        local = np.where(local >= counts[feat_of_ext], 0, local)  # the appended closing point
+        pts = pts[offsets[feat_of_ext] + local]
+    else:
+        ext_counts, ext_offsets = counts, offsets
+    # One global, strictly increasing abscissa for np.interp: arc length within a polyline,
+    # and a gap of 1 between consecutive polylines (so no interpolation crosses them).
+    seg = np.empty(pts.shape[0])
+    seg[0] = 0.0
+    seg[1:] = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
     nonempty = ext_counts > 0
-    length[nonempty] = arc[ext_offsets[1:][nonempty] - 1]
-    # Output points per polyline, then one global, strictly increasing abscissa for np.interp:
-    # polyline f lives on [base_f, base_f + length_f], separated by a gap of 1.
+    first = ext_offsets[:-1][nonempty]
+    seg[first[1:]] = 1.0
+    abscissa = np.cumsum(seg)
+    start = np.zeros(num_features)
+    length = np.zeros(num_features)
+    start[nonempty] = abscissa[first]
+    length[nonempty] = abscissa[ext_offsets[1:][nonempty] - 1] - start[nonempty]
     num_out = np.where(nonempty, np.ceil(length / spacing_m - 1e-9).astype(np.int64) + 1, 0)
     out_offsets = np.concatenate([[0], np.cumsum(num_out)]).astype(np.int64)
-    base = np.concatenate([[0.0], np.cumsum(length + 1.0)[:-1]])
     feat_of_out = np.repeat(np.arange(num_features), num_out)
     j = np.arange(out_offsets[-1]) - out_offsets[feat_of_out]
-    query = np.minimum(j * spacing_m, length[feat_of_out]) + base[feat_of_out]
-    abscissa = arc + base[feat_of_ext]
+    query = np.minimum(j * spacing_m, length[feat_of_out]) + start[feat_of_out]
     out = np.empty((query.shape[0], 2))
     out[:, 0] = np.interp(query, abscissa, pts[:, 0])
     out[:, 1] = np.interp(query, abscissa, pts[:, 1])
@@ -147,19 +149,19 @@ def chunk_traffic_lights(
     Returns:
         (C, S_past) int8 `SignalState` codes, NO_SIGNAL where no valid signal names the lane.
     """
+    out = np.full((types.shape[0], steps.shape[0]), NO_SIGNAL, np.int8)
     if lights.lane_ids.shape[1] == 0 or types.shape[0] == 0:
-        return np.full((types.shape[0], steps.shape[0]), NO_SIGNAL, np.int8)
+        return out
+    # The valid (step, lane, state) entries, then one comparison of lane chunks against them.
     lane_ids = lights.lane_ids[steps]  # (S_past, S)
-    states = lights.states[steps]
     ok = lights.valid[steps] & (lane_ids >= 0)
-    is_lane = np.isin(types, list(LANE_TYPES))
-    match = (feature_ids[:, None, None] == lane_ids[None]) & ok[None] & is_lane[:, None, None]
-    hit = match.any(axis=2)
-    first = np.argmax(match, axis=2)
-    picked = np.take_along_axis(
-        np.broadcast_to(states[None], match.shape), first[..., None], axis=2
-    )[..., 0]
-    return np.where(hit, picked, NO_SIGNAL).astype(np.int8)
+    step_of, slot_of = np.nonzero(ok)
+    entry_lane = lane_ids[step_of, slot_of]
+    entry_state = lights.states[steps][step_of, slot_of]
+    lane_chunks = np.flatnonzero(np.isin(types, list(LANE_TYPES)))
+    chunk_of, entry_of = np.nonzero(feature_ids[lane_chunks][:, None] == entry_lane[None, :])
+    out[lane_chunks[chunk_of], step_of[entry_of]] = entry_state[entry_of]
+    return out
 
 
 def build_map_chunks(
@@ -209,8 +211,10 @@ def nearest_chunks(
     """
     if chunks.num_chunks == 0:
         return np.zeros(0, np.int64)
-    diff = chunks.points_xy_m[:, :, None, :] - centres_xy_m[None, None, :, :]
-    d2 = np.einsum("ckni,ckni->ckn", diff, diff).min(axis=2)
+    x, y = chunks.points_xy_m[..., 0], chunks.points_xy_m[..., 1]  # (C, K) each
+    d2 = np.full(x.shape, np.inf)
+    for cx, cy in np.asarray(centres_xy_m, dtype=np.float64):  # N = 2 centres: no 4-D temporaries
+        np.minimum(d2, (x - cx) ** 2 + (y - cy) ** 2, out=d2)
     d2 = np.where(chunks.valid, d2, np.inf).min(axis=1)
     inside = np.flatnonzero(d2 <= radius_m * radius_m)
     if inside.shape[0] > max_chunks:
