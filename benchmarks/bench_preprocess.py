@@ -1,0 +1,34 @@
+"""Preprocessing benchmark, runnable without the CLI: same figures as `rap bench preprocess`.
+
+    .venv/bin/python benchmarks/bench_preprocess.py [TFRECORD ...] [--repeats 5] [--replicate 20]
+
+Default inputs: the real WOMD samples if present (RAP_WOMD_SAMPLES or ../shared/womd-samples),
+else the committed fixtures. Prints end-to-end ms per scenario on one core beside a plain
+protobuf parse of the same records measured in the same run, their ratio, and bytes per sample.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from rich.console import Console
+
+from preprocess.bench import render_bench, run_bench
+from preprocess.config import PairMode, PreprocessConfig
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("inputs", nargs="*", help="TFRecord files, directories or globs")
+    parser.add_argument("--pairs", default="interactive", choices=[m.value for m in PairMode])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--replicate", type=int, default=20)
+    args = parser.parse_args()
+    results = run_bench(
+        args.inputs or None, PreprocessConfig(pairs=args.pairs), args.repeats, args.replicate
+    )
+    render_bench(results, Console(width=160))
+
+
+if __name__ == "__main__":
+    main()
