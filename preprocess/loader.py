@@ -55,6 +55,7 @@ class SampleBatch:
         map_points: (B, M, K, 2) float32 metres, predicted-agent frame; 0 where invalid.
         map_valid: (B, M, K) bool.
         map_types: (B, M) int8 `MapType`, -1 for padding chunks.
+        map_feature_ids: (B, M) int64 map feature (e.g. lane) ID of each chunk, -1 padding.
         map_tl_state: (B, M, P) int8 `SignalState` per past step, -1 = no signal.
         frame_origin_xy_m: (B, 2) float64 world position of the frame origin.
         frame_yaw_rad: (B,) float64 world yaw of the frame x axis.
@@ -71,6 +72,7 @@ class SampleBatch:
     map_points: np.ndarray
     map_valid: np.ndarray
     map_types: np.ndarray
+    map_feature_ids: np.ndarray
     map_tl_state: np.ndarray
     frame_origin_xy_m: np.ndarray
     frame_yaw_rad: np.ndarray
@@ -143,6 +145,7 @@ class TorchSampleBatch:
     map_points: Any
     map_valid: Any
     map_types: Any
+    map_feature_ids: Any
     map_tl_state: Any
     frame_origin_xy_m: Any
     frame_yaw_rad: Any
@@ -160,7 +163,8 @@ class TorchSampleBatch:
 
 _COLUMNS = (
     "scenario_id", "record_index", "agent_track_ids", "agent_types", "agent_flags",
-    "agent_states", "agent_valid", "map_points", "map_valid", "map_types", "map_tl_state",
+    "agent_states", "agent_valid", "map_points", "map_valid", "map_types", "map_feature_ids",
+    "map_tl_state",
     "frame_origin_xy_m", "frame_yaw_rad",
 )  # fmt: skip
 
@@ -269,6 +273,7 @@ def _swap_rows(batch: SampleBatch, swap: np.ndarray) -> SampleBatch:
         map_points=map_points,
         map_valid=batch.map_valid.copy(),
         map_types=batch.map_types.copy(),
+        map_feature_ids=batch.map_feature_ids.copy(),
         map_tl_state=batch.map_tl_state.copy(),
         frame_origin_xy_m=origin,
         frame_yaw_rad=yaw,

@@ -74,6 +74,7 @@ def _as_batch(s: SampleArrays) -> SampleBatch:
         map_points=s.map_points,
         map_valid=s.map_valid.astype(bool),
         map_types=s.map_types,
+        map_feature_ids=s.map_feature_ids,
         map_tl_state=s.map_tl_state,
         frame_origin_xy_m=s.frame_origin_xy_m,
         frame_yaw_rad=s.frame_yaw_rad,

@@ -158,7 +158,34 @@ def test_missing_input_is_a_clear_error(tmp_path: Path) -> None:
         run_preprocess([tmp_path / "no-such-file"], tmp_path / "out", show_progress=False)
 
 
-def test_same_scenario_in_both_formats(fixtures_dir: Path, tmp_path: Path) -> None:
+def test_same_scenario_in_both_formats(tmp_path: Path) -> None:
+    """Scenario proto and tf.Example of the same scenes give the same sample arrays."""
+    from preprocess.womd_scenario import encode_scenario_proto
+    from preprocess.womd_tf_example import encode_tf_example
+
+    scenes = [make_scenario(seed=s) for s in range(3)]
+    write_records(
+        tmp_path / "in" / "a_scenario.tfrecord", [encode_scenario_proto(s) for s in scenes]
+    )
+    write_records(tmp_path / "in" / "b_tf_example.tfrecord", [encode_tf_example(s) for s in scenes])
+    summary = run_preprocess([tmp_path / "in"], tmp_path / "out", show_progress=False)
+    assert summary.exit_code == 0 and [r.format for r in summary.reports] == [
+        "scenario",
+        "tf_example",
+    ]
+    a = load_samples(tmp_path / "out" / "a_scenario.tfrecord.parquet")
+    b = load_samples(tmp_path / "out" / "b_tf_example.tfrecord.parquet")
+    assert len(a) == len(b) == 3 and a.scenario_id == b.scenario_id
+    for name in ("agent_track_ids", "agent_types", "agent_flags", "agent_valid", "map_types",
+                 "map_feature_ids", "map_valid", "map_tl_state"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    # tf.Example stores float32 world coordinates (~1e-4 m at 3 km from the origin).
+    np.testing.assert_allclose(a.agent_states, b.agent_states, atol=1e-3)
+    np.testing.assert_allclose(a.map_points, b.map_points, atol=1e-3)
+    np.testing.assert_allclose(a.frame_origin_xy_m, b.frame_origin_xy_m, atol=1e-3)
+
+
+def test_same_fixture_scenarios_in_both_formats(fixtures_dir: Path, tmp_path: Path) -> None:
     scen = fixtures_dir / "synthetic_interactive_scenario.tfrecord"
     tfex = fixtures_dir / "synthetic_interactive_tf_example.tfrecord"
     if not (scen.is_file() and tfex.is_file()):
@@ -167,7 +194,7 @@ def test_same_scenario_in_both_formats(fixtures_dir: Path, tmp_path: Path) -> No
     assert summary.exit_code == 0
     a = load_samples(tmp_path / "out" / f"{scen.name}.parquet")
     b = load_samples(tmp_path / "out" / f"{tfex.name}.parquet")
-    assert len(a) == len(b) == 2
+    assert len(a) == len(b) == 2  # 2 scenarios with two objects_of_interest, 1 without
     assert a.scenario_id == b.scenario_id
     np.testing.assert_array_equal(a.agent_track_ids, b.agent_track_ids)
     np.testing.assert_array_equal(a.agent_valid, b.agent_valid)
