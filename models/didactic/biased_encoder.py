@@ -1,0 +1,61 @@
+"""The risk-biased encoder f_psi(x, sigma, y_robot) -> N(mu_b, diag Sigma_b) (paper sec. 4).
+
+By default (``BiaserTrainConfig.residual``) it predicts an offset to the inferred prior and
+starts at zero offset, i.e. from the unbiased distribution. It sees the same normalised
+pedestrian past as the CVAE, the risk level sigma, and the
+robot's future trajectory relative to the pedestrian's current position, divided by
+``robot_scale_m`` (the planning variant of the didactic experiment conditions on the plan).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from models.didactic.config import ModelConfig
+from models.didactic.cvae import Context
+from models.didactic.networks import GaussianEncoder
+
+
+class BiasedEncoder(nn.Module):
+    """MLP over [pedestrian past, sigma, robot future] -> biased latent Gaussian."""
+
+    def __init__(self, config: ModelConfig, residual: bool = True) -> None:
+        super().__init__()
+        self.config = config
+        self.residual = residual
+        in_dim = 2 * config.past_steps + 1 + 2 * config.future_steps
+        self.encoder = GaussianEncoder(in_dim, config.latent_dim, config.hidden_dim,
+                                       config.hidden_layers, config.min_logvar,
+                                       config.max_logvar)
+        if residual:
+            last = self.encoder.mlp[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+
+    def forward(
+        self, context: Context, sigma: Tensor, robot_future_m: Tensor
+    ) -> tuple[Tensor, Tensor]:
+        """Biased latent distribution.
+
+        Args:
+            context: the CVAE's encoded scenes (batch B).
+            sigma: (B,) risk levels in [0, 1].
+            robot_future_m: (B, future_steps, 2) robot plan, world frame.
+
+        Returns:
+            mu_b (B, D) and logvar_b (B, D).
+        """
+        robot = (robot_future_m - context.origin_m.unsqueeze(1)) / self.config.robot_scale_m
+        features = torch.cat(
+            [context.past_features, sigma.to(robot.dtype).unsqueeze(-1), robot.flatten(1)],
+            dim=-1,
+        )
+        mu, logvar = self.encoder(features)
+        if not self.residual:
+            return mu, logvar
+        # Residual form: an offset to the inferred prior (see BiaserTrainConfig.residual).
+        return (context.prior_mu + mu,
+                torch.clamp(context.prior_logvar + logvar, self.config.min_logvar,
+                            self.config.max_logvar))

@@ -1,0 +1,277 @@
+"""Config dataclasses of the didactic CVAE, its two training phases and its evaluation.
+
+Every field is validated in ``__post_init__`` with an error that names the field and value.
+Presets are JSON files in ``models/presets/`` (see :mod:`models.didactic.presets`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Final
+
+PAST_STEPS: Final[int] = 5
+"""Observed pedestrian steps (0.5 s at 10 Hz), DESIGN.md section 2."""
+FUTURE_STEPS: Final[int] = 45
+"""Predicted pedestrian steps (4.5 s at 10 Hz)."""
+DT_S: Final[float] = 0.1
+"""Time step of the didactic simulator."""
+
+
+def _positive(name: str, value: float) -> None:
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not value >= 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture of the small MLP CVAE (paper supplement, "Model architecture").
+
+    Attributes:
+        hidden_dim: width of every hidden layer.
+        hidden_layers: hidden layers per MLP. The paper's "3 layers, hidden 64" gives its
+            54.4K parameters only with 3 hidden layers (4 linear maps) per MLP: 54,438 here.
+        latent_dim: latent size (2 in the paper, so the latent space can be plotted).
+        past_steps: observed steps of the pedestrian.
+        future_steps: predicted steps.
+        agent_scale_m: pedestrian positions, relative to its current position, are divided
+            by this before entering a network (and the decoder output multiplied by it).
+        robot_scale_m: robot positions, relative to the pedestrian's current position, are
+            divided by this before entering the biased encoder.
+        min_logvar, max_logvar: clamp of every predicted log-variance (numerical safety).
+    """
+
+    hidden_dim: int = 64
+    hidden_layers: int = 3
+    latent_dim: int = 2
+    past_steps: int = PAST_STEPS
+    future_steps: int = FUTURE_STEPS
+    agent_scale_m: float = 2.0
+    robot_scale_m: float = 20.0
+    min_logvar: float = -12.0
+    max_logvar: float = 6.0
+
+    def __post_init__(self) -> None:
+        for name in ("hidden_dim", "hidden_layers", "latent_dim", "past_steps", "future_steps"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"model.{name} must be an integer >= 1, got {value!r}")
+        _positive("model.agent_scale_m", self.agent_scale_m)
+        _positive("model.robot_scale_m", self.robot_scale_m)
+        if not self.min_logvar < self.max_logvar:
+            raise ValueError(
+                f"model.min_logvar ({self.min_logvar}) must be < model.max_logvar "
+                f"({self.max_logvar})"
+            )
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Which didactic data sets to use (generated once by ``sim.dataset`` and cached).
+
+    Attributes:
+        train_size: training samples; None = the full split (100 000).
+        val_size: validation samples; None = the full split (10 000).
+        cache_dir: where ``sim.dataset.load_or_generate`` stores the generated splits.
+    """
+
+    train_size: int | None = None
+    val_size: int | None = None
+    cache_dir: str = "runs/didactic/data"
+
+    def __post_init__(self) -> None:
+        for name in ("train_size", "val_size"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"data.{name} must be None or an integer >= 1, got {value!r}")
+
+
+@dataclass(frozen=True)
+class CVAETrainConfig:
+    """Phase 1: the CVAE trained on the ELBO with the KL to the inferred prior.
+
+    Attributes:
+        epochs: passes over the training set.
+        batch_size: samples per step.
+        lr: Adam learning rate.
+        kl_weight: weight of KL(q(z|x,y) || q(z|x)) (reference 0.3).
+        free_bits: per latent dimension, the batch-mean KL below this is not penalised
+            (reference 0.1 nat), which keeps the latent in use.
+        seed: seeds initialisation, shuffling and latent noise.
+        val_samples: samples per scene for the validation minFDE.
+    """
+
+    epochs: int = 100
+    batch_size: int = 512
+    lr: float = 1e-4
+    kl_weight: float = 0.3
+    free_bits: float = 0.1
+    seed: int = 0
+    val_samples: int = 16
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_samples"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"cvae.{name} must be an integer >= 1, got {value!r}")
+        _positive("cvae.lr", self.lr)
+        _non_negative("cvae.kl_weight", self.kl_weight)
+        _non_negative("cvae.free_bits", self.free_bits)
+
+
+@dataclass(frozen=True)
+class BiaserTrainConfig:
+    """Phase 2: the risk-biased encoder trained by Algorithm 1 (CVAE frozen).
+
+    Attributes:
+        epochs: passes over the training set.
+        batch_size: samples per step.
+        lr: Adam learning rate.
+        k1: unbiased samples per scene for the reference risk (cached once, sorted).
+        k2: biased samples per scene for the mean cost r_hat.
+        asymmetry: s of the asymmetric risk loss rho (reference 200).
+        rho_form: "continuous" (default, 1 + log(s e) above s e = 1) or "paper".
+        sigma_sampler: "log-uniform" (reference: sigma = (4 - 4^U)/3) or "uniform".
+        ratio_start: initial alpha / beta of the penalty method (reference 3.33).
+        ratio_growth: alpha / beta is multiplied by this after every epoch (reference 1.5).
+        ratio_max: cap on alpha / beta (reference 1e5).
+        alpha_plus_beta: alpha + beta, kept fixed.
+        val_sigmas: risk levels of the per-epoch validation risk error.
+        val_size: validation scenes used per epoch (None = all of them).
+        seed: seeds initialisation, shuffling, sigma and latent noise.
+        latent_sampling: how the K2 biased latents are drawn in training: "rqmc"
+            (randomised Sobol points, unbiased with a lower variance of r_hat, which the
+            asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"
+            (the paper).
+        residual: the biased encoder predicts an offset to the inferred prior,
+            (mu_b, logvar_b) = (mu_x, logvar_x) + f_psi(x, sigma, y_robot), with its last layer
+            zero-initialised, so training starts from the unbiased distribution (KL = 0,
+            risk error = mean - CVaR). False: f_psi outputs (mu_b, logvar_b) directly, as
+            the paper describes; from a random start that overshot the risk by +0.2-0.3 here.
+    """
+
+    epochs: int = 100
+    batch_size: int = 512
+    lr: float = 1e-4
+    k1: int = 512
+    k2: int = 256
+    asymmetry: float = 200.0
+    rho_form: str = "continuous"
+    sigma_sampler: str = "log-uniform"
+    ratio_start: float = 3.33
+    ratio_growth: float = 1.5
+    ratio_max: float = 1e5
+    alpha_plus_beta: float = 1.0
+    val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 0.95, 1.0)
+    val_size: int | None = None
+    seed: int = 0
+    residual: bool = True
+    latent_sampling: str = "rqmc"
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "k1", "k2"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"biaser.{name} must be an integer >= 1, got {value!r}")
+        _positive("biaser.lr", self.lr)
+        _positive("biaser.asymmetry", self.asymmetry)
+        _positive("biaser.ratio_start", self.ratio_start)
+        _positive("biaser.ratio_growth", self.ratio_growth)
+        _positive("biaser.alpha_plus_beta", self.alpha_plus_beta)
+        if self.ratio_max < self.ratio_start:
+            raise ValueError(
+                f"biaser.ratio_max ({self.ratio_max}) must be >= biaser.ratio_start "
+                f"({self.ratio_start})"
+            )
+        if self.rho_form not in ("continuous", "paper"):
+            raise ValueError(
+                f"biaser.rho_form must be 'continuous' or 'paper', got {self.rho_form!r}"
+            )
+        if self.sigma_sampler not in ("log-uniform", "uniform"):
+            raise ValueError(
+                "biaser.sigma_sampler must be 'log-uniform' or 'uniform', "
+                f"got {self.sigma_sampler!r}"
+            )
+        for sigma in self.val_sigmas:
+            if not 0.0 <= sigma <= 1.0:
+                raise ValueError(f"biaser.val_sigmas entries must lie in [0, 1], got {sigma!r}")
+        if self.latent_sampling not in ("rqmc", "iid"):
+            raise ValueError(
+                f"biaser.latent_sampling must be 'rqmc' or 'iid', got {self.latent_sampling!r}"
+            )
+        if self.val_size is not None and self.val_size < 1:
+            raise ValueError(f"biaser.val_size must be None or >= 1, got {self.val_size!r}")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Table 3 evaluation (paper supplement, simulation results).
+
+    Attributes:
+        sigmas: risk levels of the RAP rows.
+        min_fde_samples: K of minFDE(K) (16).
+        fde_samples: samples averaged by FDE(1) (each sample's own FDE, averaged).
+        risk_samples: biased samples whose mean cost is the risk estimate (4).
+        reference_samples: unbiased samples of the reference CVaR (4096, as the paper's figure).
+        val_size: validation scenes evaluated (None = all 10 000).
+        batch_size: scenes per evaluation batch.
+        seed: seeds every sample drawn.
+    """
+
+    sigmas: tuple[float, ...] = (0.0, 0.3, 0.5, 0.8, 0.95, 1.0)
+    min_fde_samples: int = 16
+    fde_samples: int = 1
+    risk_samples: int = 4
+    reference_samples: int = 4096
+    val_size: int | None = None
+    batch_size: int = 250
+    seed: int = 1234
+
+    def __post_init__(self) -> None:
+        for name in ("min_fde_samples", "fde_samples", "risk_samples", "reference_samples",
+                     "batch_size"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"eval.{name} must be an integer >= 1, got {value!r}")
+        for sigma in self.sigmas:
+            if not 0.0 <= sigma <= 1.0:
+                raise ValueError(f"eval.sigmas entries must lie in [0, 1], got {sigma!r}")
+        if self.val_size is not None and self.val_size < 1:
+            raise ValueError(f"eval.val_size must be None or >= 1, got {self.val_size!r}")
+
+
+@dataclass(frozen=True)
+class DidacticPreset:
+    """Everything the didactic pipeline needs, as loaded from a preset JSON file.
+
+    Attributes:
+        name: preset name (file stem).
+        description: one line shown by ``--help`` and in the docs.
+        data: data sets.
+        model: architecture.
+        cvae: phase 1 training.
+        biaser: phase 2 training.
+        eval: Table 3 evaluation.
+        cost: keyword arguments of ``models.cost.TTCCostConfig`` (empty = its defaults).
+        torch_threads: intra-op threads (this machine has 2 shared cores).
+    """
+
+    name: str = "didactic"
+    description: str = ""
+    data: DataConfig = field(default_factory=DataConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    cvae: CVAETrainConfig = field(default_factory=CVAETrainConfig)
+    biaser: BiaserTrainConfig = field(default_factory=BiaserTrainConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    cost: dict[str, float] = field(default_factory=dict)
+    torch_threads: int = 2
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise ValueError("name must be a non-empty string")
+        if self.torch_threads < 1:
+            raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads!r}")

@@ -1,0 +1,52 @@
+"""The whole didactic pipeline in one call (data, CVAE, biaser, Table 3), timed per step."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from models.didactic.config import DidacticPreset
+from models.didactic.data import load_splits
+from models.didactic.table3 import Table3Row, run_table3
+from models.didactic.train_biaser import train_biaser
+from models.didactic.train_cvae import train_cvae
+from models.training.config_io import write_json_atomic
+
+TIMINGS_NAME = "timings.json"
+
+
+def run_pipeline(
+    preset: DidacticPreset, out_dir: Path, progress: bool = True
+) -> tuple[list[Table3Row], dict[str, Any]]:
+    """Generate/load data, train the CVAE (out/cvae), the biaser (out/biaser), run Table 3.
+
+    Writes ``out/timings.json`` (seconds per step) after every step, so a killed run still
+    says how far it got.
+
+    Returns:
+        The Table 3 rows and the timings.
+    """
+    timings: dict[str, Any] = {"preset": preset.name}
+
+    def step(name: str, start: float) -> None:
+        timings[f"{name}_s"] = round(time.perf_counter() - start, 2)
+        write_json_atomic(out_dir / TIMINGS_NAME, timings)
+        print(f"[pipeline] {name}: {timings[f'{name}_s']:.1f} s", file=sys.stderr, flush=True)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    data = load_splits(preset.data)
+    step("data", start)
+    start = time.perf_counter()
+    train_cvae(preset, out_dir / "cvae", progress=progress, data=data)
+    step("cvae", start)
+    start = time.perf_counter()
+    train_biaser(preset, out_dir / "cvae", out_dir / "biaser", progress=progress, data=data)
+    step("biaser", start)
+    start = time.perf_counter()
+    rows, _ = run_table3(preset, out_dir / "cvae", out_dir / "biaser", out_dir / "eval",
+                         progress=progress, data=data[1])
+    step("eval", start)
+    return rows, timings

@@ -1,0 +1,1 @@
+"""Generic, model-agnostic training loop: seeded setup -> fit -> validate, checkpoints, resume."""

@@ -1,0 +1,265 @@
+"""A generic trainer: seeded setup -> fit -> validate, with checkpoints, resume and a log.
+
+A model plugs in through :class:`TrainTask`; the trainer owns the loop, the random state,
+the optimiser's state, ``last.pt``/``best.pt`` (each with the resolved config),
+``config.json``, ``metrics.jsonl``/``metrics.csv`` and the progress bar. All randomness of a
+task must come from the ``generator`` it is handed, so that a resumed run continues exactly
+as an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any, Protocol
+
+import torch
+from torch import Tensor, nn
+from tqdm import tqdm
+
+from models.training.checkpoint import (
+    BEST_NAME,
+    CONFIG_NAME,
+    LAST_NAME,
+    CheckpointError,
+    check_config,
+    load_checkpoint,
+    save_checkpoint,
+)
+from models.training.config_io import write_json_atomic
+from models.training.metrics_log import MetricsLog
+
+
+class Selection(str, Enum):
+    """How the validation metric picks ``best.pt``."""
+
+    MIN = "min"
+    MIN_ABS = "min_abs"
+
+    def score(self, value: float) -> float:
+        """Lower is better."""
+        if self is Selection.MIN:
+            return value
+        elif self is Selection.MIN_ABS:
+            return abs(value)
+        else:  # pragma: no cover - exhaustive
+            raise ValueError(f"unknown selection {self!r}")
+
+
+class TrainTask(Protocol):
+    """What a model provides to :class:`Trainer`."""
+
+    modules: dict[str, nn.Module]
+    """Modules whose state is checkpointed (trainable and frozen alike)."""
+
+    def make_optimizer(self) -> torch.optim.Optimizer:
+        """Build the optimiser over the trainable parameters."""
+        ...
+
+    def batches(self, epoch: int, generator: torch.Generator) -> Iterator[Any]:
+        """Training batches of one epoch (shuffled with ``generator``)."""
+        ...
+
+    def num_batches(self) -> int:
+        """Return the number of batches per epoch (for the progress bar)."""
+        ...
+
+    def train_step(
+        self, batch: Any, epoch: int, generator: torch.Generator
+    ) -> tuple[Tensor, dict[str, float]]:
+        """Scalar loss to minimise and detached metrics of one batch."""
+        ...
+
+    def validate(self, epoch: int) -> dict[str, float]:
+        """Compute validation metrics after an epoch (seeded internally, same noise every epoch)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TrainerConfig:
+    """Loop settings.
+
+    Attributes:
+        out_dir: where checkpoints, config and metrics go.
+        epochs: total epochs (a resumed run continues up to this number).
+        seed: seeds parameter initialisation (via :func:`seeded_setup`) and the loop.
+        selection_metric: key of :meth:`TrainTask.validate` that picks ``best.pt``.
+        selection: how that metric is scored.
+        resumable_fields: dotted config fields allowed to differ on resume.
+        progress: show a tqdm bar per epoch.
+        grad_clip_norm: clip the gradient norm (None = no clipping).
+    """
+
+    out_dir: Path
+    epochs: int
+    seed: int
+    selection_metric: str
+    selection: Selection = Selection.MIN
+    resumable_fields: tuple[str, ...] = ()
+    progress: bool = True
+    grad_clip_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1:
+            raise ValueError(f"epochs must be >= 1, got {self.epochs!r}")
+
+
+@dataclass
+class TrainResult:
+    """What :meth:`Trainer.fit` returns."""
+
+    best_epoch: int
+    best_value: float
+    epochs_run: int
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def seeded_setup(seed: int, threads: int | None = None) -> torch.Generator:
+    """Seed torch's global RNG (parameter initialisation) and return a loop generator."""
+    if threads is not None:
+        torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    return torch.Generator().manual_seed(seed)
+
+
+class Trainer:
+    """Runs a :class:`TrainTask` for ``config.epochs`` epochs with checkpoints and a log."""
+
+    def __init__(
+        self,
+        config: TrainerConfig,
+        task: TrainTask,
+        resolved_config: dict[str, Any],
+        generator: torch.Generator,
+        log: Callable[[str], None] | None = None,
+    ) -> None:
+        self.config = config
+        self.task = task
+        self.resolved_config = resolved_config
+        self.generator = generator
+        self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
+        self.optimizer = task.make_optimizer()
+        self.metrics = MetricsLog(config.out_dir)
+        self.start_epoch = 0
+        self.best_value = math.inf
+        self.best_epoch = 0
+
+    # -- checkpoints ----------------------------------------------------------------------
+    def _payload(self, epoch: int, row: dict[str, Any]) -> dict[str, Any]:
+        return {
+            "epoch": epoch,
+            "config": self.resolved_config,
+            "modules": {name: m.state_dict() for name, m in self.task.modules.items()},
+            "optimizer": self.optimizer.state_dict(),
+            "generator": self.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "best": {"value": self.best_value, "epoch": self.best_epoch},
+            "metrics": row,
+        }
+
+    def _restore(self, path: Path) -> None:
+        payload = load_checkpoint(path)
+        check_config(path, payload["config"], self.resolved_config,
+                     self.config.resumable_fields)
+        for name, module in self.task.modules.items():
+            if name not in payload["modules"]:
+                raise CheckpointError(f"{path}: no state for module {name!r}")
+            module.load_state_dict(payload["modules"][name])
+        self.optimizer.load_state_dict(payload["optimizer"])
+        self.generator.set_state(payload["generator"])
+        torch.set_rng_state(payload["torch_rng"])
+        self.start_epoch = int(payload["epoch"])
+        self.best_value = float(payload["best"]["value"])
+        self.best_epoch = int(payload["best"]["epoch"])
+        self.metrics.load(self.start_epoch)
+        self.log(f"resumed from {path} after epoch {self.start_epoch}")
+
+    # -- loop -----------------------------------------------------------------------------
+    def fit(self, resume: bool = False) -> TrainResult:
+        """Train, validating and checkpointing after every epoch.
+
+        Args:
+            resume: continue from ``out_dir/last.pt`` (its config must match).
+
+        Raises:
+            CheckpointError: when resuming without a checkpoint, or when ``out_dir``
+                already holds one and ``resume`` is False (nothing is overwritten).
+        """
+        out = self.config.out_dir
+        last = out / LAST_NAME
+        if resume:
+            self._restore(last)
+        elif last.exists():
+            raise CheckpointError(
+                f"{last}: a checkpoint already exists; pass --resume to continue it "
+                "or choose another --out directory"
+            )
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out / CONFIG_NAME, self.resolved_config)
+        if not resume:
+            self.metrics.load(0)
+
+        for epoch in range(self.start_epoch + 1, self.config.epochs + 1):
+            row = self._run_epoch(epoch)
+            value = row[self.config.selection_metric]
+            score = self.config.selection.score(float(value))
+            if score < self.best_value:
+                self.best_value, self.best_epoch = score, epoch
+                save_checkpoint(out / BEST_NAME, self._payload(epoch, row))
+            row["best_epoch"] = self.best_epoch
+            self.metrics.append(row)
+            save_checkpoint(last, self._payload(epoch, row))
+            shown = ", ".join(
+                f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
+            )
+            self.log(f"epoch {epoch}/{self.config.epochs}: {shown}")
+        return TrainResult(self.best_epoch, self.best_value,
+                           self.config.epochs - self.start_epoch, list(self.metrics.rows))
+
+    def _run_epoch(self, epoch: int) -> dict[str, Any]:
+        for module in self.task.modules.values():
+            module.train()
+        sums: dict[str, float] = {}
+        n_batches = 0
+        start = time.perf_counter()
+        bar = tqdm(
+            self.task.batches(epoch, self.generator),
+            total=self.task.num_batches(),
+            desc=f"epoch {epoch}/{self.config.epochs}",
+            disable=not self.config.progress,
+            mininterval=2.0,
+            leave=False,
+            file=sys.stderr,
+        )
+        for batch in bar:
+            loss, metrics = self.task.train_step(batch, epoch, self.generator)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if self.config.grad_clip_norm is not None:
+                params = [p for g in self.optimizer.param_groups for p in g["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.config.grad_clip_norm)
+            self.optimizer.step()
+            for key, value in metrics.items():
+                sums[key] = sums.get(key, 0.0) + float(value)
+            n_batches += 1
+            bar.set_postfix(loss=f"{float(loss.detach()):.4g}", refresh=False)
+        train_s = time.perf_counter() - start
+        for module in self.task.modules.values():
+            module.eval()
+        with torch.no_grad():
+            val = self.task.validate(epoch)
+        row: dict[str, Any] = {"epoch": epoch}
+        row.update({f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()})
+        row.update({f"val_{k}": float(v) for k, v in val.items()})
+        row["train_s"] = round(train_s, 3)
+        row["val_s"] = round(time.perf_counter() - start - train_s, 3)
+        if self.config.selection_metric not in row:
+            raise KeyError(
+                f"selection metric {self.config.selection_metric!r} not among {sorted(row)}"
+            )
+        return row
