@@ -217,8 +217,16 @@ def nearest_chunks(
         np.minimum(d2, (x - cx) ** 2 + (y - cy) ** 2, out=d2)
     d2 = np.where(chunks.valid, d2, np.inf).min(axis=1)
     inside = np.flatnonzero(d2 <= radius_m * radius_m)
-    if inside.shape[0] > max_chunks:
-        part = np.argpartition(d2[inside], max_chunks - 1)[:max_chunks]
-        inside = inside[part]
-    order = np.lexsort((inside, d2[inside]))
-    return inside[order].astype(np.int64)
+    order = np.lexsort((inside, quantise_distance(np.sqrt(d2[inside]))))
+    return inside[order[:max_chunks]].astype(np.int64)
+
+
+ORDER_RESOLUTION_M: float = 0.1
+"""Distances are ranked at this resolution, ties broken by index: the same scene decoded from
+float32 (tf.Example) or float64 (Scenario proto) coordinates then ranks its chunks and
+neighbours the same way, symmetric scenes included."""
+
+
+def quantise_distance(dist_m: np.ndarray) -> np.ndarray:
+    """(N,) distances -> (N,) int64 multiples of ORDER_RESOLUTION_M (the ranking key)."""
+    return np.round(np.asarray(dist_m) / ORDER_RESOLUTION_M).astype(np.int64)

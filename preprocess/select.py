@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from preprocess.config import PairMode, PreprocessConfig
+from preprocess.polylines import quantise_distance
 from preprocess.scenario import Scenario
 
 
@@ -117,7 +118,7 @@ def select_neighbours(
 
     An agent valid at the current step is kept when it is moving (speed >= static_speed_mps)
     within moving_radius_m, or static within static_radius_m, of the nearer agent of the pair.
-    Nearest first, ties by track order; at most max_neighbours.
+    Nearest first (at 10 cm resolution), ties by track order; at most max_neighbours.
 
     Args:
         scenario: the decoded scenario.
@@ -138,5 +139,6 @@ def select_neighbours(
     keep = tracks.valid[:, cur] & np.isfinite(dist_m) & (dist_m <= radius_m)
     keep[[pair.predicted_index, pair.ego_index]] = False
     candidates = np.flatnonzero(keep)
-    order = np.argsort(dist_m[candidates], kind="stable")
+    # Ranked at 10 cm resolution, ties by track order (see polylines.ORDER_RESOLUTION_M).
+    order = np.lexsort((candidates, quantise_distance(dist_m[candidates])))
     return candidates[order[: config.max_neighbours]].astype(np.int64)

@@ -194,9 +194,15 @@ def test_same_fixture_scenarios_in_both_formats(fixtures_dir: Path, tmp_path: Pa
     assert summary.exit_code == 0
     a = load_samples(tmp_path / "out" / f"{scen.name}.parquet")
     b = load_samples(tmp_path / "out" / f"{tfex.name}.parquet")
-    assert len(a) == len(b) == 2  # 2 scenarios with two objects_of_interest, 1 without
+    # 2 scenarios with two objects_of_interest, 1 without; skips must agree across formats
+    # (synthetic-pedestrian-0003's pedestrian enters at step 21: invalid at the current step).
+    assert summary.reports[0].skips == summary.reports[1].skips
+    assert sum(summary.reports[0].skips.values()) + len(a) == 3
+    assert len(a) == len(b) >= 1
     assert a.scenario_id == b.scenario_id
     np.testing.assert_array_equal(a.agent_track_ids, b.agent_track_ids)
     np.testing.assert_array_equal(a.agent_valid, b.agent_valid)
     np.testing.assert_allclose(a.agent_states, b.agent_states, atol=1e-3)
     np.testing.assert_allclose(a.frame_origin_xy_m, b.frame_origin_xy_m, atol=1e-3)
+    np.testing.assert_array_equal(a.map_types, b.map_types)
+    np.testing.assert_array_equal(a.map_tl_state, b.map_tl_state)

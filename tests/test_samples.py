@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scene_builders import make_scenario
 
-from preprocess.config import PairMode, PreprocessConfig
+from preprocess.config import OnError, PairMode, PreprocessConfig
 from preprocess.polylines import chunk_polylines, resample_polylines
 from preprocess.samples import FLAG_OBJECT_OF_INTEREST, BadScenarioError, build_samples
-from preprocess.scenario import MapType, SignalState
+from preprocess.scenario import MapType, Scenario, SignalState
 from preprocess.select import SkipReason
 
 
@@ -50,7 +50,7 @@ def test_chunks_share_end_points() -> None:
     np.testing.assert_allclose(chunks[1, 3:], 0.0)
 
 
-def _posed_pair_scenario() -> object:
+def _posed_pair_scenario() -> Scenario:
     """Predicted agent at (100, 200) heading +90 deg; ego 10 m north; both move north, 5 m/s."""
     sc = make_scenario(num_tracks=4, ooi_indices=(0, 1))
     tr = sc.tracks
@@ -161,6 +161,6 @@ def test_config_validation_names_field_and_value(kwargs: dict, message: str) -> 
 
 def test_config_hash_ignores_layout_only_fields() -> None:
     base = PreprocessConfig()
-    assert PreprocessConfig(on_error="skip", row_group_size=8).hash == base.hash
+    assert PreprocessConfig(on_error=OnError.SKIP, row_group_size=8).hash == base.hash
     assert PreprocessConfig(max_map_chunks=64).hash != base.hash
     assert PreprocessConfig.from_dict(base.to_dict()) == base

@@ -7,6 +7,7 @@ import pytest
 from scene_builders import make_scenario
 
 from preprocess.config import PairMode, PreprocessConfig
+from preprocess.scenario import Scenario
 from preprocess.select import SkipReason, select_neighbours, select_pairs
 
 
@@ -56,7 +57,7 @@ def test_interactive_invalid_current_is_skipped_with_reason() -> None:
     assert pairs == [] and skips[0].reason is SkipReason.INVALID_AT_CURRENT
 
 
-def _line_scenario() -> object:
+def _line_scenario() -> Scenario:
     """Pair at x=0 and x=10; others on the x axis at chosen distances and speeds."""
     sc = make_scenario(num_tracks=8, ooi_indices=(0, 1))
     tr = sc.tracks
