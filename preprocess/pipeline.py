@@ -393,24 +393,45 @@ def _run_pool(
 ) -> list[FileReport]:
     reports: list[FileReport] = []
     # spawn, not fork: the parent may hold threads (progress bar) or TensorFlow state.
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=multiprocessing.get_context("spawn")
-    ) as pool:
-        futures: dict[Future[FileReport], Path] = {
-            pool.submit(process_file, path, out, config, fmt, overwrite): path for path in files
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        ticks = manager.Queue()  # workers report scenarios read, for the scenarios/s display
+        futures: dict[Future[FileReport], int] = {
+            pool.submit(process_file, path, out, config, fmt, overwrite, _Ticker(ticks, i)): i
+            for i, path in enumerate(files)
         }
         pending = set(futures)
+        live: dict[int, int] = {}
+        done_records = 0
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+            while not ticks.empty():
+                key, count = ticks.get_nowait()
+                live[key] = count
             for future in done:
-                path = futures[future]
+                key = futures[future]
+                live.pop(key, None)
                 try:
                     report = future.result()  # every future is checked
                 except Exception as exc:  # includes BrokenProcessPool (a worker died)
-                    report = _failed_report(path, out, config, exc)
+                    report = _failed_report(files[key], out, config, exc)
                 reports.append(report)
-                progress.file_done(report, progress.scenarios)
+                done_records += report.records
+                progress.file_done(report, done_records - report.records)
+            progress.scenario_seen(done_records + sum(live.values()), force=True)
     return reports
+
+
+class _Ticker:
+    """Picklable progress callback of a worker: puts (file key, scenarios read) on a queue."""
+
+    def __init__(self, queue: Any, key: int) -> None:
+        self.queue = queue
+        self.key = key
+
+    def __call__(self, count: int) -> None:
+        if count % 8 == 0:
+            self.queue.put((self.key, count))
 
 
 class _Progress:
@@ -457,10 +478,10 @@ class _Progress:
         rate = self.scenarios / elapsed
         return f"{done / elapsed:.2f} files/s  {self.scenarios} scenarios  {rate:.1f} scenarios/s"
 
-    def scenario_seen(self, total_scenarios: int) -> None:
-        """Update the scenario count during a file (inline runs only)."""
+    def scenario_seen(self, total_scenarios: int, force: bool = False) -> None:
+        """Update the scenario count while files are running."""
         self.scenarios = total_scenarios
-        if self._bar is not None and total_scenarios % 16 == 0:
+        if self._bar is not None and (force or total_scenarios % 16 == 0):
             self._bar.update(self._task, rate=self._rate())
 
     def file_done(self, report: FileReport, base: int) -> None:
