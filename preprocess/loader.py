@@ -323,9 +323,16 @@ def load_samples(
     seed: int = 0,
 ) -> SampleBatch:
     """Read every sample of the shards into one batch (small data: tests, inspection, plots)."""
-    batches = list(iter_batches(source, batch_size=1 << 16, roles=roles, seed=seed))
-    if not batches:
+    paths = shard_paths(source)
+    if not paths:
         raise ValueError(f"{source}: no shard files")
+    hashes = {p.name: read_shard_metadata(p).config_hash for p in paths}
+    if len(set(hashes.values())) > 1:
+        raise ValueError(
+            f"{source}: shards made with different configs cannot be stacked: {hashes}; "
+            "read them separately with iter_batches"
+        )
+    batches = list(iter_batches(paths, batch_size=1 << 16, roles=roles, seed=seed))
     return concat_batches(batches)
 
 

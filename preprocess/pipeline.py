@@ -108,8 +108,8 @@ def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
     """Files named by `inputs` (files, directories, globs), sorted, without duplicates.
 
     A directory contributes its non-hidden files whose name contains "tfrecord" (WOMD names its
-    shards `training.tfrecord-00000-of-01000`), not recursively; a file named explicitly or
-    matched by a glob is always taken.
+    shards `training.tfrecord-00000-of-01000`) and does not end in ".parquet", not
+    recursively; a file named explicitly or matched by a glob is always taken.
 
     Raises:
         FileNotFoundError: naming an input that is neither a file, a directory nor a matching glob.
@@ -123,7 +123,10 @@ def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
             files.update(
                 p.resolve()
                 for p in path.iterdir()
-                if p.is_file() and TFRECORD_MARK in p.name and not p.name.startswith(".")
+                if p.is_file()
+                and TFRECORD_MARK in p.name
+                and not p.name.startswith(".")
+                and not p.name.endswith(".parquet")  # our own shards, if --out is the input dir
             )
         else:
             matches = [Path(m) for m in glob.glob(str(item))]

@@ -91,3 +91,23 @@ def test_bench_preprocess_prints_ratio(inputs: Path) -> None:
     assert result.exit_code == 0, result.output
     text = " ".join(result.output.split())
     assert "parse-only" in text and "end-to-end" in text and "ratio" in text
+
+
+def test_inspect_rejects_wrong_schema_version(inputs: Path, tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    from preprocess.schema import META_SCHEMA_VERSION
+
+    out = tmp_path / "out"
+    assert (
+        runner.invoke(
+            app, ["preprocess", str(inputs), "--out", str(out), "--no-progress"]
+        ).exit_code
+        == 0
+    )
+    table = pq.read_table(out / "a.tfrecord.parquet")
+    meta = {**table.schema.metadata, META_SCHEMA_VERSION: b"0"}
+    pq.write_table(table.replace_schema_metadata(meta), out / "a.tfrecord.parquet")
+    result = runner.invoke(app, ["inspect", str(out)])
+    assert result.exit_code == 2
+    assert "shard schema version 0, this reader expects 1" in " ".join(result.output.split())

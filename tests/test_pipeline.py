@@ -206,3 +206,20 @@ def test_same_fixture_scenarios_in_both_formats(fixtures_dir: Path, tmp_path: Pa
     np.testing.assert_allclose(a.frame_origin_xy_m, b.frame_origin_xy_m, atol=1e-3)
     np.testing.assert_array_equal(a.map_types, b.map_types)
     np.testing.assert_array_equal(a.map_tl_state, b.map_tl_state)
+
+
+def test_same_input_names_would_clash(tmp_path: Path) -> None:
+    a = _write_inputs(tmp_path / "a", 1, per_file=1)[0]
+    b = tmp_path / "b" / a.name
+    b.parent.mkdir()
+    b.write_bytes(a.read_bytes())
+    with pytest.raises(ValueError, match="would write the same shard"):
+        run_preprocess([a, b], tmp_path / "out", show_progress=False)
+
+
+def test_output_inside_input_dir_is_not_read_back(inputs: list[Path]) -> None:
+    folder = inputs[0].parent
+    first = run_preprocess([folder], folder, show_progress=False)
+    again = run_preprocess([folder], folder, show_progress=False)
+    assert len(first.reports) == len(again.reports) == 3
+    assert [r.status for r in again.reports] == ["kept"] * 3
