@@ -97,29 +97,34 @@ def ttc_cost_per_step(
         (..., T) cost per step, in [0, scale].
     """
     cfg = config if config is not None else TTCCostConfig()
-    rel_pos = robot_pos_m - agent_pos_m
-    rel_vel = robot_vel_mps - agent_vel_mps
-    dx, dy = rel_pos[..., 0], rel_pos[..., 1]
-    dvx, dvy = rel_vel[..., 0], rel_vel[..., 1]
-    speed_sq = dvx * dvx + dvy * dvy
+    # Component-wise with addcmul: fewer full-size temporaries than (..., 2) products and
+    # sums (this kernel dominates the planner's time), and still autograd-safe (no in-place).
+    dx = robot_pos_m[..., 0] - agent_pos_m[..., 0]
+    dy = robot_pos_m[..., 1] - agent_pos_m[..., 1]
+    dvx = robot_vel_mps[..., 0] - agent_vel_mps[..., 0]
+    dvy = robot_vel_mps[..., 1] - agent_vel_mps[..., 1]
+    dot = torch.addcmul(dvx * dx, dvy, dy)
+    speed_sq = torch.addcmul(dvx * dvx, dvy, dvy)
+    dist_sq = torch.addcmul(dx * dx, dy, dy)
     min_speed_sq = cfg.min_relative_speed_mps**2
     speed_sq_clamped = speed_sq.clamp(min=min_speed_sq)
-    dot = dvx * dx + dvy * dy
-    dist_sq = dx * dx + dy * dy
     t_closest = -dot / speed_sq_clamped
-    approaching = t_closest >= 0
-    # Distance at the (clamped) time of closest approach. For dv >= eps this is the paper's
-    # (dvx dy - dvy dx)^2 / dv^2. For dv < eps the paper's formula keeps the true cross
-    # product over eps^2 and so tends to 0 (maximal cost) at ANY distance when dv -> 0;
-    # evaluating d^2(t) = |d + t dv|^2 at the clamped t instead tends to the current distance.
-    d_closest_sq = torch.where(
-        speed_sq >= min_speed_sq,
-        torch.square(dvx * dy - dvy * dx) / speed_sq_clamped,
-        (dist_sq + t_closest * (2 * dot + t_closest * speed_sq)).clamp(min=0.0),
+    cross = torch.addcmul(dvx * dy, dvy, dx, value=-1.0)
+    d_closest_sq = torch.square(cross) / speed_sq_clamped
+    slow = speed_sq < min_speed_sq
+    if bool(slow.any()):
+        # For dv >= eps, d*^2 above is the paper's (dvx dy - dvy dx)^2 / dv^2. For dv < eps
+        # the paper's formula keeps the true cross product over eps^2 and so tends to 0
+        # (maximal cost) at ANY distance when dv -> 0; evaluating d^2(t) = |d + t dv|^2 at
+        # the clamped t instead tends to the current distance.
+        at_t = (dist_sq + t_closest * (2 * dot + t_closest * speed_sq)).clamp(min=0.0)
+        d_closest_sq = torch.where(slow, at_t, d_closest_sq)
+    # Moving apart (t* < 0): t* = 0 and the current distance.
+    d_closest_sq = torch.where(t_closest >= 0, d_closest_sq, dist_sq)
+    t_closest = t_closest.clamp(min=0.0)
+    exponent = torch.addcmul(
+        d_closest_sq * (-0.5 / cfg.lambda_d), t_closest, t_closest, value=-0.5 / cfg.lambda_t
     )
-    d_closest_sq = torch.where(approaching, d_closest_sq, dist_sq)
-    t_closest = torch.where(approaching, t_closest, torch.zeros_like(t_closest))
-    exponent = -torch.square(t_closest) / (2 * cfg.lambda_t) - d_closest_sq / (2 * cfg.lambda_d)
     return cfg.scale * torch.exp(exponent)
 
 

@@ -127,3 +127,16 @@ def test_finite_difference_velocity() -> None:
 def test_config_validation(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         TTCCostConfig(**kwargs)
+
+
+def test_gradients_match_finite_differences() -> None:
+    gen = torch.Generator().manual_seed(4)
+    agent_p = (torch.randn(3, 6, 2, generator=gen, dtype=torch.float64) * 3).requires_grad_()
+    agent_v = torch.randn(3, 6, 2, generator=gen, dtype=torch.float64).requires_grad_()
+    robot_p = torch.randn(1, 6, 2, generator=gen, dtype=torch.float64)
+    robot_v = torch.tensor([[[5.0, 0.0]]], dtype=torch.float64).expand(1, 6, 2)
+
+    def f(p: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return ttc_cost(robot_p, robot_v, p, v, CFG)
+
+    assert torch.autograd.gradcheck(f, (agent_p, agent_v))

@@ -1,0 +1,96 @@
+"""Planner benchmark: median wall time of one CEM solve (one episode) on one CPU thread.
+
+DESIGN.md section 6: one solve with RAP at 1 prediction sample in at most 20 ms on one core,
+cost linear in the number of samples. The figure of each sample count is printed beside the
+1-sample baseline measured in the same run, as a ratio; no timed assertions anywhere.
+"""
+
+from __future__ import annotations
+
+import platform
+import statistics
+import time
+from typing import Any
+
+import torch
+
+from planning.cem import CEMConfig, CEMPlanner, PlannerKind
+from planning.predictor import Predictor
+from sim.dataset import DidacticData
+
+
+def benchmark_planner(
+    predictor: Predictor,
+    episode: DidacticData,
+    sample_counts: list[int],
+    repeats: int = 20,
+    kind: PlannerKind = PlannerKind.RISK_NEUTRAL,
+    planner_sigma: float | None = None,
+    predictor_sigma: float | None = None,
+    config: CEMConfig | None = None,
+    threads: int = 1,
+) -> dict[str, Any]:
+    """Time single-episode solves (predictor call included) for several sample counts.
+
+    Args:
+        predictor: prediction source (RAP for the design goal).
+        episode: one episode (batch of 1).
+        sample_counts: numbers of prediction samples, the first is the baseline.
+        repeats: timed solves per count (after 2 warm-up solves); the median is reported.
+        kind: planner kind.
+        planner_sigma: risk level of a risk-sensitive planner.
+        predictor_sigma: risk level passed to the predictor.
+        config: planner parameters.
+        threads: torch intra-op threads during the benchmark (restored afterwards).
+
+    Returns:
+        {"rows": [{"n_samples", "median_ms", "min_ms", "ratio_to_first", "ms_per_sample"}],
+        "threads", "torch", "machine"}.
+    """
+    if len(episode) != 1:
+        raise ValueError(f"episode: benchmark one episode at a time, got {len(episode)}")
+    if repeats < 1:
+        raise ValueError(f"repeats: must be >= 1, got {repeats}")
+    planner = CEMPlanner(config)
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    rows: list[dict[str, Any]] = []
+    try:
+        for n in sample_counts:
+            times: list[float] = []
+            gen = torch.Generator().manual_seed(0)
+            for i in range(repeats + 2):
+                start = time.perf_counter()
+                planner.solve(
+                    predictor,
+                    episode.agent_past,
+                    episode.robot_past,
+                    episode.robot_future,
+                    n,
+                    kind,
+                    planner_sigma,
+                    predictor_sigma,
+                    gen,
+                )
+                if i >= 2:
+                    times.append(time.perf_counter() - start)
+            rows.append(
+                {
+                    "n_samples": n,
+                    "median_ms": 1e3 * statistics.median(times),
+                    "min_ms": 1e3 * min(times),
+                }
+            )
+    finally:
+        torch.set_num_threads(previous_threads)
+    base = rows[0]["median_ms"]
+    for r in rows:
+        r["ratio_to_first"] = r["median_ms"] / base
+        r["ms_per_sample"] = r["median_ms"] / r["n_samples"]
+    return {
+        "rows": rows,
+        "threads": threads,
+        "repeats": repeats,
+        "torch": torch.__version__,
+        "machine": f"{platform.machine()} {platform.processor() or platform.platform()}",
+    }

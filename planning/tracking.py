@@ -1,0 +1,46 @@
+"""Quadratic tracking cost ||y_robot - y_ref||_Q^2 of the planner.
+
+Paper supplement, objective L_plan: Q = R diag(q_long, q_lat) R^T with R aligned with the
+reference velocity.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from models.cost import finite_difference_velocity
+
+
+def tracking_cost(
+    positions_m: Tensor,
+    reference_m: Tensor,
+    weight_longitudinal: float,
+    weight_lateral: float,
+    dt_s: float,
+) -> Tensor:
+    """Mean over steps of the Q-weighted squared deviation from the reference.
+
+    The longitudinal axis at each step is the direction of the reference's velocity (backward
+    differences of the reference); a step with a standing reference counts nothing, as in the
+    reference implementation.
+
+    Args:
+        positions_m: (..., T, 2) robot positions (leading dims broadcast with the reference).
+        reference_m: (..., T, 2) reference positions, T >= 2.
+        weight_longitudinal: Q eigenvalue along the reference velocity (1e-2).
+        weight_lateral: Q eigenvalue across it (1.0).
+        dt_s: step duration.
+
+    Returns:
+        (...) cost.
+    """
+    ref_vel = finite_difference_velocity(reference_m, dt_s)
+    norm = torch.linalg.vector_norm(ref_vel, dim=-1, keepdim=True)
+    direction = ref_vel / norm.clamp(min=1e-8)
+    direction = torch.where(norm > 1e-8, direction, torch.zeros_like(direction))
+    error = positions_m - reference_m
+    longitudinal = (error * direction).sum(dim=-1)
+    lateral = error[..., 1] * direction[..., 0] - error[..., 0] * direction[..., 1]
+    per_step = weight_longitudinal * longitudinal**2 + weight_lateral * lateral**2
+    return per_step.mean(dim=-1)
