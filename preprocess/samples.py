@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from preprocess.config import PreprocessConfig
-from preprocess.frames import points_to_local, vectors_to_local, wrap_angle
+from preprocess.frames import points_to_local, wrap_angle
 from preprocess.polylines import NO_SIGNAL, MapChunks, build_map_chunks, nearest_chunks
 from preprocess.scenario import (
     WOMD_CURRENT_INDEX,
@@ -220,16 +220,23 @@ def _one_sample(
     yaw = float(tracks.heading_rad[pair.predicted_index, cur])
 
     valid = tracks.valid[rows]  # (n, T)
-    states = np.zeros((n_rows, WOMD_NUM_STEPS, NUM_AGENT_FEATURES), np.float64)
-    states[..., 0:2] = points_to_local(tracks.xyz_m[rows, :, :2], origin, yaw)
-    states[..., 2] = wrap_angle(tracks.heading_rad[rows].astype(np.float64) - yaw)
-    states[..., 3:5] = vectors_to_local(tracks.velocity_mps[rows], yaw)
-    states[..., 5:7] = tracks.size_m[rows, :, :2]
-    states[~valid] = 0.0
-
     a = config.max_agents
     agent_states = np.zeros((a, WOMD_NUM_STEPS, NUM_AGENT_FEATURES), np.float32)
-    agent_states[:n_rows] = states
+    # Written feature by feature into the float32 output (positions computed in float64):
+    # the same maths as frames.points_to_local / vectors_to_local, without temporaries.
+    c, s = np.cos(yaw), np.sin(yaw)
+    out = agent_states[:n_rows]
+    dx = tracks.xyz_m[rows, :, 0] - origin[0]
+    dy = tracks.xyz_m[rows, :, 1] - origin[1]
+    out[..., 0] = c * dx + s * dy
+    out[..., 1] = c * dy - s * dx
+    out[..., 2] = wrap_angle(tracks.heading_rad[rows].astype(np.float64) - yaw)
+    vel = tracks.velocity_mps[rows].astype(np.float64)
+    out[..., 3] = c * vel[..., 0] + s * vel[..., 1]
+    out[..., 4] = c * vel[..., 1] - s * vel[..., 0]
+    out[..., 5:7] = tracks.size_m[rows, :, :2]
+    np.copyto(out, 0.0, where=~valid[..., None])
+
     agent_valid = np.zeros((a, WOMD_NUM_STEPS), np.uint8)
     agent_valid[:n_rows] = valid
     track_ids = np.full(a, -1, np.int64)
