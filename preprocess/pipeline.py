@@ -184,7 +184,7 @@ def process_file(
     report = FileReport(input=str(input_path), shard=final.name, config_hash=config.hash)
     start = time.perf_counter()
     if not overwrite:
-        complete, _ = shard_is_complete(final, config)
+        complete, _ = shard_is_complete(final, config, input_bytes=input_path.stat().st_size)
         if complete:
             return _kept_report(final, out_dir, report)
     try:
@@ -223,7 +223,11 @@ def write_records(
     skips: Counter[str] = Counter()
     examples: Counter[str] = Counter()
     t_decode = t_build = 0.0
-    source = {"input": str(input_path), "format": fmt.value}
+    source = {
+        "input": str(input_path),
+        "format": fmt.value,
+        "input_bytes": input_path.stat().st_size,
+    }
     with ShardWriter(final, config, fmt.value, source) as writer:
         it: Iterator[RecordLike] = iter(records)
         while True:

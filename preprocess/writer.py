@@ -125,12 +125,15 @@ class ShardWriter:
         self.tmp_path.unlink(missing_ok=True)
 
 
-def shard_is_complete(path: str | Path, config: PreprocessConfig) -> tuple[bool, str]:
+def shard_is_complete(
+    path: str | Path, config: PreprocessConfig, input_bytes: int | None = None
+) -> tuple[bool, str]:
     """Whether an existing shard can be kept by a re-run with this config.
 
-    Complete means: readable footer, our schema version, the same config hash, and the stats
-    that `commit` writes last. Existence alone is not enough (a shard from other settings or
-    another schema version must be redone).
+    Complete means: readable footer, our schema version, the same config hash, the stats that
+    `commit` writes last, and (when `input_bytes` is given) an input file of the same size as
+    the one the shard was made from. Existence alone is not enough (a shard from other
+    settings, another schema version or a since-replaced input must be redone).
 
     Returns:
         (complete, reason in words when it is not).
@@ -148,4 +151,7 @@ def shard_is_complete(path: str | Path, config: PreprocessConfig) -> tuple[bool,
         return False, f"config hash {meta.config_hash} != {config.hash}"
     if meta.stats is None:
         return False, "no stats in footer"
+    recorded = meta.source.get("input_bytes")
+    if input_bytes is not None and recorded is not None and recorded != input_bytes:
+        return False, f"input is now {input_bytes} bytes, the shard was made from {recorded}"
     return True, "complete"

@@ -123,6 +123,10 @@ def test_rerun_skips_complete_shards_and_redoes_stale_ones(
     assert read_shard_metadata(shard0).config_hash == PreprocessConfig(max_map_chunks=16).hash
     forced = run_preprocess(inputs[1:2], out, overwrite=True, show_progress=False)
     assert forced.reports[0].status == "written"
+    # An input replaced since (another size) is redone too.
+    write_records(inputs[2], [scenario_to_proto_bytes(make_scenario(seed=99))])
+    replaced = run_preprocess(inputs[2:], out, show_progress=False)
+    assert replaced.reports[0].status == "written" and replaced.reports[0].records == 1
     assert not list(out.glob(".*.tmp")), "temporary files left behind"
 
 
