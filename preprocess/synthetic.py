@@ -307,7 +307,7 @@ def _plan_pedestrian(m: _Map, rng: random.Random) -> _Plan:
     """Plan a right turn from the south that yields to a pedestrian on the east crosswalk."""
     start = 20 + rng.randrange(0, 6)
     ped = _walker(31, _rot((-5.5, -9.5), 1), _rot((6.0, -9.5), 1), start, 1.4)
-    turner = _driver(m, 32, ["in0", "right0", "out1"], 2.0,
+    turner = _driver(m, 32, ["in0", "right0", "out1"], 8.0,
                      [(0, 8.0), (25, 3.0), (38, 0.0), (58, 0.0), (75, 5.0), (90, 7.0)])  # fmt: skip
     sdc = _driver(m, 33, ["in2", "straight2", "out0"], 0.0, [(0, 6.5)])
     agents = [
@@ -323,9 +323,8 @@ def _plan_pedestrian(m: _Map, rng: random.Random) -> _Plan:
             [(0, 6.0), (30, 0.0), (60, 0.0), (80, 6.0)],
             valid_steps=(0, 91),
         ),  # fmt: skip
-        _driver(
-            m, 36, ["in3", "right3", "out0"], 6.0, [(0, 4.0), (40, 5.0)], valid_steps=(5, 80)
-        ),  # fmt: skip
+        # Appears late, stops at the red light, leaves the sensor range early.
+        _driver(m, 36, ["in3"], 2.0, [(0, 5.0), (30, 0.0)], valid_steps=(5, 80)),
         _driver(m, 37, ["in1", "straight1"], 8.0, [(0, 0.0)]),  # fmt: skip
         _walker(38, _rot((6.5, -20.0), 2), _rot((6.5, 5.0), 2), 0, 1.1),
         _driver(
@@ -362,16 +361,17 @@ def _plan_free_flow(m: _Map, rng: random.Random) -> _Plan:
         _parked(4005, _rot((2 * LANE_WIDTH_M - 0.9, -25.0), 3), math.pi / 2),
         _walker(4006, _rot((-5.5, -9.5), 0), _rot((5.5, -9.5), 0), 30, 1.2),
         _driver(m, 4007, ["straight0", "out2"], 0.0, [(0, 8.0)], valid_steps=(0, 50)),
+        # A cyclist leaving eastwards: appears late, leaves early.
         _driver(
             m,
             4008,
-            ["in1", "right1", "out2"],
+            ["out1"],
             0.0,
-            [(0, 6.0), (50, 5.0)],
+            [(0, 5.0)],
             kind=ObjectType.CYCLIST,
             size_m=(1.8, 0.6, 1.7),
-            valid_steps=(12, 91),
-        ),  # fmt: skip
+            valid_steps=(12, 40),
+        ),
     ]
     return _Plan(agents, sdc=0, objects_of_interest=[], tracks_to_predict=[1, 2, 3, 7],
                  green_ns_until_step=25)  # fmt: skip

@@ -421,7 +421,8 @@ def _roadgraph_features(
         same = owner[1:] == owner[:-1]
         step = points[1:] - points[:-1]
         norm = np.linalg.norm(step, axis=1, keepdims=True)
-        unit = np.divide(step, norm, out=np.zeros_like(step), where=norm > 0)
+        with np.errstate(invalid="ignore"):  # a NaN point (a bad-input test) stays NaN
+            unit = np.divide(step, norm, out=np.zeros_like(step), where=norm > 0)
         direction[:-1][same] = unit[same]
 
     def padded(values: np.ndarray, fill: float, dtype: type) -> np.ndarray:
