@@ -125,7 +125,11 @@ def ttc_cost_per_step(
     exponent = torch.addcmul(
         d_closest_sq * (-0.5 / cfg.lambda_d), t_closest, t_closest, value=-0.5 / cfg.lambda_t
     )
-    return cfg.scale * torch.exp(exponent)
+    # exp() of float32 arguments below about -87 (a denormal or zero result) takes a slow
+    # path, measured 50-170x slower than normal arguments on the 2-core machine; far-apart
+    # pairs hit it at almost every step. Below -80 the cost is < 2e-34 * scale, so clamping
+    # changes nothing measurable (nor the gradient, ~0 there either).
+    return cfg.scale * torch.exp(exponent.clamp(min=-80.0))
 
 
 def reduce_over_time(per_step: Tensor, config: TTCCostConfig | None = None) -> Tensor:
