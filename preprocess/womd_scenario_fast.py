@@ -27,6 +27,7 @@ from preprocess.scenario import (
 )
 from preprocess.womd_checks import RecordPlace
 from preprocess.womd_wire import (
+    Columns,
     FieldSpec,
     WireLayoutError,
     compile_layout,
@@ -86,9 +87,7 @@ class _Runs:
         self.items: list[tuple[int, int, int, int]] = []
         self.table = table
 
-    def read(
-        self, data: bytes, schema: dict[int, FieldSpec]
-    ) -> list[tuple[np.ndarray, dict[str, np.ndarray]]]:
+    def read(self, data: bytes, schema: dict[int, FieldSpec]) -> list[tuple[np.ndarray, Columns]]:
         """Per stride: (destination indices, decoded columns)."""
         table = self.table
         if table is None:
@@ -99,9 +98,9 @@ class _Runs:
         out = []
         for stride in np.unique(table[:, 3]).tolist():
             rows = table[table[:, 3] == stride]
-            records = b"".join(
-                [view[src : src + count * stride] for _, src, count, _ in rows.tolist()]
-            )
+            starts = rows[:, 1]
+            stops = starts + rows[:, 2] * stride
+            records = b"".join(map(view.__getitem__, map(slice, starts.tolist(), stops.tolist())))
             columns = decode_layout(records, compile_layout(records[:stride], schema))
             counts = rows[:, 2]
             shift = rows[:, 0] - (np.cumsum(counts) - counts)
@@ -266,17 +265,16 @@ def _read_tracks(
     groups = runs.read(data, OBJECT_STATE)
     total = num * steps
     xyz = _gather_into(np.zeros((total, 3)), groups, ("center_x", "center_y", "center_z"))
-    size = _gather_into(np.zeros((total, 3), np.float32), groups, ("length", "width", "height"))
-    heading = _gather_into(np.zeros(total, np.float32), groups, ("heading",))
-    velocity = _gather_into(np.zeros((total, 2), np.float32), groups, ("velocity_x", "velocity_y"))
+    # The six float fields lie one key byte apart: one block, one scatter (womd_wire.Columns).
+    floats = _gather_into(np.zeros((total, 6), np.float32), groups, _STATE_COLUMNS[3:])
     valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
     return Tracks(
         ids=ids,
         types=types,
         xyz_m=xyz.reshape(num, steps, 3),
-        size_m=size.reshape(num, steps, 3),
-        heading_rad=heading.reshape(num, steps),
-        velocity_mps=velocity.reshape(num, steps, 2),
+        size_m=floats[:, 0:3].reshape(num, steps, 3).copy(),
+        heading_rad=floats[:, 3].reshape(num, steps).copy(),
+        velocity_mps=floats[:, 4:6].reshape(num, steps, 2).copy(),
         valid=(valid != 0).reshape(num, steps),
     )
 
@@ -322,9 +320,7 @@ def _state_runs(data: bytes, first: np.ndarray, ends: np.ndarray, steps: int) ->
 
 
 def _gather_into(
-    out: np.ndarray,
-    groups: list[tuple[np.ndarray, dict[str, np.ndarray]]],
-    names: tuple[str, ...],
+    out: np.ndarray, groups: list[tuple[np.ndarray, Columns]], names: tuple[str, ...]
 ) -> np.ndarray:
     """Write the decoded columns `names` into `out` (total,) or (total, len(names)) rows.
 
@@ -334,24 +330,29 @@ def _gather_into(
     """
     total = out.shape[0]
     for dest, columns in groups:
-        present = [(j, columns[name]) for j, name in enumerate(names) if name in columns]
-        if not present:
-            continue
+        everything = dest.shape[0] == total  # destinations increase: this is 0..total-1
         if out.ndim == 1:
-            if dest.shape[0] == total:  # destinations increase, so this is 0..total-1
-                out[:] = present[0][1]
-            else:
-                out[dest] = present[0][1]
+            if names[0] in columns.values:
+                column = columns.values[names[0]]
+                if everything:
+                    out[:] = column
+                else:
+                    out[dest] = column
             continue
-        if dest.shape[0] == total:
+        block = columns.block(names)
+        if block is None:
+            present = [(j, columns.values[n]) for j, n in enumerate(names) if n in columns.values]
+            if len(present) < len(names):  # e.g. invalid states: only center_z is set
+                for j, column in present:
+                    out[dest, j] = column
+                continue
+            block = np.empty((dest.shape[0], len(names)), dtype=out.dtype)
             for j, column in present:
-                out[:, j] = column
-            continue
-        fill = np.empty if len(present) == len(names) else np.zeros
-        block = fill((dest.shape[0], len(names)), dtype=out.dtype)
-        for j, column in present:
-            block[:, j] = column
-        out[dest] = block  # one row scatter: per-column fancy scatters cost more
+                block[:, j] = column
+        if everything:
+            out[:] = block
+        else:
+            out[dest] = block  # one row scatter: per-column fancy scatters cost more
     return out
 
 
