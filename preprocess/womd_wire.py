@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.lib.recfunctions import structured_to_unstructured
@@ -218,7 +218,7 @@ class Columns:
         view = self.view
         if view is None or view.dtype.names is None:
             return None
-        fields = view.dtype.fields or {}
+        fields: Mapping[str, Any] = view.dtype.fields or {}
         if any(name not in fields for name in names):
             return None
         if len({fields[name][0] for name in names}) != 1:
