@@ -56,7 +56,8 @@ REQUIRED_KEYS: Final[tuple[str, ...]] = (
     "roadgraph_samples/id",
     "roadgraph_samples/valid",
 )
-_KNOWN_MAP_CODES: Final[frozenset[int]] = frozenset(int(m) for m in MapType)
+_KNOWN_CODE_TABLE: Final[np.ndarray] = np.isin(np.arange(64), [int(m) for m in MapType])
+"""code -> whether it is a MapType (codes outside the table are unknown)."""
 _NO_RUNS: Final[np.ndarray] = np.zeros(0, dtype=np.int64)
 
 
@@ -155,14 +156,17 @@ def decode_tf_example(
     slot_index = np.flatnonzero(keep)
     new_index = np.cumsum(keep) - 1  # slot -> kept-track index
     ids = slot_ids[keep].astype(np.int64)
+    pick = slice(None) if keep.all() else keep  # no copies when every slot is an agent
     tracks = Tracks(
         ids=ids,
-        types=feats.floats("state/type")[keep].astype(np.int8),
-        xyz_m=np.stack([cols["x"], cols["y"], cols["z"]], axis=-1)[keep].astype(np.float64),
-        size_m=np.stack([cols["length"], cols["width"], cols["height"]], axis=-1)[keep],
-        heading_rad=cols["bbox_yaw"][keep],
-        velocity_mps=np.stack([cols["velocity_x"], cols["velocity_y"]], axis=-1)[keep],
-        valid=valid[keep],
+        types=feats.floats("state/type")[pick].astype(np.int8),
+        xyz_m=np.stack(
+            [cols["x"][pick], cols["y"][pick], cols["z"][pick]], axis=-1, dtype=np.float64
+        ),
+        size_m=np.stack([cols[n][pick] for n in ("length", "width", "height")], axis=-1),
+        heading_rad=cols["bbox_yaw"][pick],
+        velocity_mps=np.stack([cols["velocity_x"][pick], cols["velocity_y"][pick]], axis=-1),
+        valid=valid[pick],
     )
     sdc_slots = np.flatnonzero(feats.ints("state/is_sdc") > 0)
     if sdc_slots.size != 1 or not keep[sdc_slots[0]]:
@@ -257,15 +261,29 @@ def _roadgraph(feats: _Features) -> MapFeatures:
             f"{sample_ids.shape[0]}/{sample_types.shape[0]}/{num}"
         )
     keep = valid > 0
-    points = xyz.reshape(num, 3)[keep].astype(np.float64)
-    run_ids = sample_ids[keep]
-    starts = np.flatnonzero(np.r_[True, run_ids[1:] != run_ids[:-1]]) if run_ids.size else _NO_RUNS
-    types = sample_types[keep][starts]
-    types = np.where(np.isin(types, list(_KNOWN_MAP_CODES)), types, int(MapType.UNKNOWN))
+    if keep.all():  # the real record: 20000 valid samples, no masking copies needed
+        points, run_ids, run_types = (
+            xyz.reshape(num, 3).astype(np.float64),
+            sample_ids,
+            sample_types,
+        )
+    else:
+        points = xyz.reshape(num, 3)[keep].astype(np.float64)
+        run_ids, run_types = sample_ids[keep], sample_types[keep]
+    if run_ids.size:
+        change = np.empty(run_ids.size, dtype=bool)
+        change[0] = True
+        np.not_equal(run_ids[1:], run_ids[:-1], out=change[1:])
+        starts = np.flatnonzero(change)
+    else:
+        starts = _NO_RUNS
+    types = run_types[starts]
+    known = (types >= 0) & (types < _KNOWN_CODE_TABLE.size)
+    known[known] = _KNOWN_CODE_TABLE[types[known]]
     return MapFeatures(
-        ids=run_ids[starts].astype(np.int64),
-        types=types.astype(np.int8),
-        point_offsets=np.r_[starts, run_ids.size].astype(np.int64),
+        ids=run_ids[starts],
+        types=np.where(known, types, int(MapType.UNKNOWN)).astype(np.int8),
+        point_offsets=np.append(starts, run_ids.size).astype(np.int64),
         points_m=points,
     )
 
