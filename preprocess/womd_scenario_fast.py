@@ -32,6 +32,7 @@ from preprocess.womd_wire import (
     WireLayoutError,
     compile_layout,
     decode_layout,
+    gather_records,
     read_varint,
     scan_run,
     signed64,
@@ -94,19 +95,35 @@ class _Runs:
             table = np.asarray(self.items, dtype=np.int64).reshape(-1, 4)
         if table.shape[0] == 0:
             return []
-        view = memoryview(data)
-        out = []
-        for stride in np.unique(table[:, 3]).tolist():
-            rows = table[table[:, 3] == stride]
-            starts = rows[:, 1]
-            stops = starts + rows[:, 2] * stride
-            records = b"".join(map(view.__getitem__, map(slice, starts.tolist(), stops.tolist())))
-            columns = decode_layout(records, compile_layout(records[:stride], schema))
-            counts = rows[:, 2]
-            shift = rows[:, 0] - (np.cumsum(counts) - counts)
-            dest = np.arange(int(counts.sum()), dtype=np.int64) + np.repeat(shift, counts)
-            out.append((dest, columns))
-        return out
+        counts = table[:, 2]
+        first = np.cumsum(counts) - counts
+        k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(first, counts)
+        positions = np.repeat(table[:, 1], counts) + k * np.repeat(table[:, 3], counts)
+        dest = np.repeat(table[:, 0], counts) + k
+        return read_groups(data, positions, dest, np.repeat(table[:, 3], counts), schema)
+
+
+def read_groups(
+    data: bytes,
+    positions: np.ndarray,
+    dest: np.ndarray,
+    strides: np.ndarray,
+    schema: dict[int, FieldSpec],
+) -> list[tuple[np.ndarray, Columns]]:
+    """Decode sub-messages at byte `positions` (key byte) of `strides` bytes, per stride.
+
+    Returns:
+        Per distinct stride: (destination indices, decoded columns), destinations in the
+        order of `positions`.
+    """
+    out = []
+    unique = np.flatnonzero(np.bincount(strides)).tolist()  # np.unique sorts: 10x slower
+    for stride in unique:
+        pick = slice(None) if len(unique) == 1 else strides == stride
+        records = gather_records(data, positions[pick], stride)
+        layout = compile_layout(records[:stride].tobytes(), schema)
+        out.append((dest[pick], decode_layout(records, layout)))
+    return out
 
 
 @dataclass
@@ -239,6 +256,70 @@ def _read_tracks(
     data: bytes, spans: list[tuple[int, int]], steps: int, place: RecordPlace
 ) -> Tracks:
     num = len(spans)
+    span_array = np.asarray(spans, dtype=np.int64).reshape(num, 2)
+    headers = _track_headers_vectorised(data, span_array[:, 0])
+    ids, types, first = headers if headers is not None else _track_headers(data, spans)
+    starts, lengths = _state_starts(data, first, span_array[:, 1], steps)
+    groups = read_groups(
+        data,
+        starts.ravel(),
+        np.arange(num * steps, dtype=np.int64),
+        lengths.ravel().astype(np.int64) + 2,
+        OBJECT_STATE,
+    )
+    total = num * steps
+    xyz = _gather_into(np.zeros((total, 3)), groups, ("center_x", "center_y", "center_z"))
+    # The six float fields lie one key byte apart: one block, one scatter (womd_wire.Columns).
+    floats = _gather_into(np.zeros((total, 6), np.float32), groups, _STATE_COLUMNS[3:])
+    valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
+    return Tracks(
+        ids=ids,
+        types=types,
+        xyz_m=xyz.reshape(num, steps, 3),
+        # Views into one (A*T, 6) block: copying them out costs 0.2-0.3 ms per record.
+        size_m=floats[:, 0:3].reshape(num, steps, 3),
+        heading_rad=floats[:, 3].reshape(num, steps),
+        velocity_mps=floats[:, 4:6].reshape(num, steps, 2),
+        valid=(valid != 0).reshape(num, steps),
+    )
+
+
+def _track_headers_vectorised(
+    data: bytes, starts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(ids, types, first state positions) of every track, if all have the canonical header.
+
+    Canonical: `0x08 <id varint of 1-4 bytes> 0x10 <one-byte type> 0x1a...` (fields in
+    number order, as every serializer writes them). Read for all tracks at once with numpy;
+    None when any track differs (the Python loop `_track_headers` then reads them).
+    """
+    buf = np.frombuffer(data, dtype=np.uint8)
+    if starts.size == 0 or int(starts.max()) + 7 > buf.shape[0]:
+        return None
+    head = buf[starts[:, None] + np.arange(7)].astype(np.int64)  # (A, 7)
+    more = head[:, 1:5] >= 0x80  # varint continuation bits of the id's bytes
+    id_len = 1 + np.cumprod(more, axis=1).sum(axis=1)  # 1..5 bytes
+    if not ((head[:, 0] == 0x08) & (id_len <= 4)).all():
+        return None
+    rows = np.arange(starts.size)
+    type_key = head[rows, 1 + id_len]
+    type_value = head[rows, 2 + id_len]
+    if not ((type_key == 0x10) & (type_value < 0x80)).all():
+        return None
+    first = starts + 3 + id_len
+    if not (buf[first] == 0x1A).all():
+        return None
+    shifts = np.arange(0, 28, 7, dtype=np.int64)
+    chunks = np.where(np.arange(4) < id_len[:, None], head[:, 1:5] & 0x7F, 0)
+    ids = (chunks << shifts).sum(axis=1)
+    return ids, type_value.astype(np.int8), first
+
+
+def _track_headers(
+    data: bytes, spans: list[tuple[int, int]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ids, types, first state positions) of every track, field by field in Python."""
+    num = len(spans)
     ids = np.zeros(num, dtype=np.int64)
     types = np.zeros(num, dtype=np.int8)
     first = np.zeros(num, dtype=np.int64)  # where each track's states start
@@ -261,26 +342,13 @@ def _read_tracks(
         ids[i] = track_id
         types[i] = object_type
         first[i] = pos
-    runs = _Runs(_state_runs(data, first, np.asarray(spans, dtype=np.int64)[:, 1], steps))
-    groups = runs.read(data, OBJECT_STATE)
-    total = num * steps
-    xyz = _gather_into(np.zeros((total, 3)), groups, ("center_x", "center_y", "center_z"))
-    # The six float fields lie one key byte apart: one block, one scatter (womd_wire.Columns).
-    floats = _gather_into(np.zeros((total, 6), np.float32), groups, _STATE_COLUMNS[3:])
-    valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
-    return Tracks(
-        ids=ids,
-        types=types,
-        xyz_m=xyz.reshape(num, steps, 3),
-        size_m=floats[:, 0:3].reshape(num, steps, 3).copy(),
-        heading_rad=floats[:, 3].reshape(num, steps).copy(),
-        velocity_mps=floats[:, 4:6].reshape(num, steps, 2).copy(),
-        valid=(valid != 0).reshape(num, steps),
-    )
+    return ids, types, first
 
 
-def _state_runs(data: bytes, first: np.ndarray, ends: np.ndarray, steps: int) -> np.ndarray:
-    """Find the runs of equal-length ObjectStates of all tracks: a (R, 4) table for `_Runs`.
+def _state_starts(
+    data: bytes, first: np.ndarray, ends: np.ndarray, steps: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Find where every ObjectState of every track starts, and its encoded length.
 
     Follows every track's chain of states in lockstep, one numpy step per time step (each
     state's length byte says where the next one starts): 91 small vector operations instead
@@ -291,6 +359,9 @@ def _state_runs(data: bytes, first: np.ndarray, ends: np.ndarray, steps: int) ->
         first: (A,) byte position of each track's first state key.
         ends: (A,) end of each track.
         steps: T, the states each track must hold.
+
+    Returns:
+        (A, T) byte positions of the states' key bytes, (A, T) their body lengths.
 
     Raises:
         WireLayoutError: a track whose states are not T one-byte-length states ending its
@@ -308,15 +379,7 @@ def _state_runs(data: bytes, first: np.ndarray, ends: np.ndarray, steps: int) ->
     lengths = buf[starts + 1]
     if (lengths >= 0x80).any() or not (buf[starts] == 0x1A).all():
         raise WireLayoutError("ObjectStates not in one-byte-length layout")
-    flat = lengths.ravel()
-    new_run = np.ones(flat.shape[0], dtype=bool)
-    new_run[1:] = flat[1:] != flat[:-1]
-    new_run[::steps] = True  # a run never crosses into the next track
-    run_at = np.flatnonzero(new_run)
-    counts = np.diff(np.append(run_at, flat.shape[0]))
-    return np.stack(
-        [run_at, starts.ravel()[run_at], counts, flat[run_at].astype(np.int64) + 2], axis=1
-    )
+    return starts, lengths
 
 
 def _gather_into(

@@ -19,6 +19,7 @@ from typing import Any, Final
 
 import numpy as np
 from numpy.lib.recfunctions import structured_to_unstructured
+from numpy.lib.stride_tricks import as_strided
 
 WIRE_VARINT: Final[int] = 0
 WIRE_I64: Final[int] = 1
@@ -194,6 +195,26 @@ def _compile_body(
             raise ValueError(f"unknown field kind {spec.kind!r}")
         if pos > end:
             raise WireLayoutError("field runs past the end of its message")
+
+
+def gather_records(data: bytes, positions: np.ndarray, stride: int) -> np.ndarray:
+    """Copy the `stride`-byte records starting at byte `positions` into one array.
+
+    A void-dtype view of `data` with a one-byte stride makes every byte offset an element,
+    so one fancy-indexing call copies all records (8 568 states of 61 bytes: ~50 us, where
+    joining the bytes of ~400 runs took 3x longer).
+
+    Returns:
+        (N * stride,) uint8, contiguous, records in the order of `positions`.
+
+    Raises:
+        IndexError: a record would run past the end of `data`.
+    """
+    if len(data) < stride:
+        raise IndexError("record longer than the data")
+    base = np.frombuffer(data, dtype=f"V{stride}", count=len(data) // stride)
+    every_offset = as_strided(base, shape=(len(data) - stride + 1,), strides=(1,))
+    return every_offset[positions].view(np.uint8)
 
 
 @dataclass
