@@ -247,11 +247,11 @@ class Columns:
         return structured_to_unstructured(view[list(names)])
 
 
-def decode_layout(records: bytes, layout: Layout) -> Columns:
+def decode_layout(records: bytes | np.ndarray, layout: Layout) -> Columns:
     """Read every record of a fixed-stride byte array with `layout`, after checking it.
 
     Args:
-        records: N * layout.stride bytes.
+        records: N * layout.stride bytes (bytes or a contiguous uint8 array).
         layout: from `compile_layout` on one of the records.
 
     Returns:
