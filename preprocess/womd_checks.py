@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from preprocess.errors import InvalidScenarioError
-from preprocess.scenario import WOMD_NUM_STEPS, Scenario
+from preprocess.scenario import WOMD_NUM_STEPS, ObjectType, Scenario, SignalState
 
 
 class RecordPlace:
@@ -95,3 +95,33 @@ def _check_finite_states(scenario: Scenario, place: RecordPlace) -> None:
             f"non-finite value in valid state of track id {int(tracks.ids[track])} "
             f"(track {track}) at step {step}"
         )
+
+
+_MAX_OBJECT_TYPE = max(int(t) for t in ObjectType)
+_MAX_SIGNAL_STATE = max(int(s) for s in SignalState)
+
+
+def object_type_codes(values: np.ndarray, ids: np.ndarray, place: RecordPlace) -> np.ndarray:
+    """Convert to (A,) int8 ObjectType codes; InvalidScenarioError for other codes."""
+    values = np.asarray(values)
+    bad = (values < 0) | (values > _MAX_OBJECT_TYPE)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise place.invalid(
+            f"track id {int(ids[i])} (track {i}) has object_type {values[i]}, "
+            f"not an ObjectType code (0-{_MAX_OBJECT_TYPE})"
+        )
+    return values.astype(np.int8)
+
+
+def signal_state_codes(values: np.ndarray, valid: np.ndarray, place: RecordPlace) -> np.ndarray:
+    """Convert to (T, S) int8 SignalState codes (0 where not valid); error for others."""
+    values = np.where(valid, np.asarray(values), 0)
+    bad = (values < 0) | (values > _MAX_SIGNAL_STATE)
+    if bad.any():
+        step, slot = (int(v[0]) for v in np.nonzero(bad))
+        raise place.invalid(
+            f"traffic-light state {values[step, slot]} at step {step}, slot {slot} is not a "
+            f"SignalState code (0-{_MAX_SIGNAL_STATE})"
+        )
+    return values.astype(np.int8)

@@ -23,7 +23,7 @@ import numpy as np
 from google.protobuf.message import DecodeError
 
 from preprocess import womd_proto
-from preprocess.errors import NotWomdError
+from preprocess.errors import InvalidScenarioError, NotWomdError
 from preprocess.scenario import (
     WOMD_NUM_STEPS,
     MapFeatures,
@@ -33,7 +33,12 @@ from preprocess.scenario import (
     Tracks,
     TrafficLights,
 )
-from preprocess.womd_checks import RecordPlace, check_scenario
+from preprocess.womd_checks import (
+    RecordPlace,
+    check_scenario,
+    object_type_codes,
+    signal_state_codes,
+)
 from preprocess.womd_scenario_fast import decode_scenario_fast
 from preprocess.womd_wire import WireLayoutError
 
@@ -146,9 +151,10 @@ def decode_scenario(
     """
     try:
         scenario = decode_scenario_fast(data, place)
-    except (WireLayoutError, IndexError, ValueError):
-        # Not the regular layout (or not a Scenario at all): the protobuf path decodes it,
-        # or names what is wrong with it.
+    except (WireLayoutError, IndexError, ValueError, InvalidScenarioError):
+        # Not the regular layout, not a Scenario at all, or bad content: the protobuf path
+        # decodes it or names what is wrong with it, exactly as it would alone (a record
+        # can be both corrupt and inconsistent; the generic path's verdict is the one given).
         return decode_scenario_generic(data, place, num_steps)
     check_scenario(scenario, place, num_steps)
     return scenario
@@ -156,6 +162,7 @@ def decode_scenario(
 
 def _tracks_generic(msg: Any, steps: int, place: RecordPlace) -> Tracks:
     num = len(msg.tracks)
+    ids = np.asarray([t.id for t in msg.tracks], dtype=np.int64)
     cols = np.zeros((num, steps, 9), dtype=np.float64)
     valid = np.zeros((num, steps), dtype=bool)
     for i, track in enumerate(msg.tracks):
@@ -172,8 +179,8 @@ def _tracks_generic(msg: Any, steps: int, place: RecordPlace) -> Tracks:
         ]  # fmt: skip
         valid[i] = [s.valid for s in states]
     return Tracks(
-        ids=np.asarray([t.id for t in msg.tracks], dtype=np.int64),
-        types=np.asarray([t.object_type for t in msg.tracks], dtype=np.int8),
+        ids=ids,
+        types=object_type_codes(np.asarray([t.object_type for t in msg.tracks]), ids, place),
         xyz_m=cols[..., 0:3].copy(),
         size_m=cols[..., 3:6].astype(np.float32),
         heading_rad=cols[..., 6].astype(np.float32),
@@ -221,7 +228,7 @@ def traffic_lights_from_messages(
         )
     slots = max((len(d.lane_states) for d in dynamic_map_states), default=0)
     lane_ids = np.full((steps, slots), -1, dtype=np.int64)
-    states = np.zeros((steps, slots), dtype=np.int8)
+    states = np.zeros((steps, slots), dtype=np.int64)
     stops = np.zeros((steps, slots, 3), dtype=np.float64)
     valid = np.zeros((steps, slots), dtype=bool)
     for t, dyn in enumerate(dynamic_map_states):
@@ -231,7 +238,12 @@ def traffic_lights_from_messages(
             states[t, s] = lane_state.state
             stops[t, s] = (point.x, point.y, point.z)
             valid[t, s] = True
-    return TrafficLights(lane_ids=lane_ids, states=states, stop_points_m=stops, valid=valid)
+    return TrafficLights(
+        lane_ids=lane_ids,
+        states=signal_state_codes(states, valid, place),
+        stop_points_m=stops,
+        valid=valid,
+    )
 
 
 def is_scenario_record(data: bytes) -> bool:

@@ -25,7 +25,7 @@ from preprocess.scenario import (
     Tracks,
     TrafficLights,
 )
-from preprocess.womd_checks import RecordPlace
+from preprocess.womd_checks import RecordPlace, object_type_codes, signal_state_codes
 from preprocess.womd_wire import (
     Columns,
     FieldSpec,
@@ -219,6 +219,8 @@ def _walk_top(data: bytes) -> _TopLevel:
                 value, pos = read_varint(data, pos)
                 top.objects_of_interest.append(signed64(value))
         else:
+            if key < 0x08:  # field number 0: not protobuf (the generic path says so)
+                raise WireLayoutError("field number 0")
             pos = skip_field(data, pos, key & 7)
     if pos != end:
         raise WireLayoutError("last field runs past the end of the record")
@@ -248,7 +250,11 @@ def _read_prediction(data: bytes, pos: int, end: int) -> tuple[int, int]:
             value, pos = read_varint(data, pos)
             difficulty = signed64(value)
         else:
+            if key < 0x08 or key >= 0x80:
+                raise WireLayoutError("irregular RequiredPrediction")
             pos = skip_field(data, pos, key & 7)
+    if pos != end:
+        raise WireLayoutError("field runs past the end of its RequiredPrediction")
     return track_index, difficulty
 
 
@@ -274,7 +280,7 @@ def _read_tracks(
     valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
     return Tracks(
         ids=ids,
-        types=types,
+        types=object_type_codes(types, ids, place),
         xyz_m=xyz.reshape(num, steps, 3),
         # Views into one (A*T, 6) block: copying them out costs 0.2-0.3 ms per record.
         size_m=floats[:, 0:3].reshape(num, steps, 3),
@@ -312,7 +318,7 @@ def _track_headers_vectorised(
     shifts = np.arange(0, 28, 7, dtype=np.int64)
     chunks = np.where(np.arange(4) < id_len[:, None], head[:, 1:5] & 0x7F, 0)
     ids = (chunks << shifts).sum(axis=1)
-    return ids, type_value.astype(np.int8), first
+    return ids, type_value, first
 
 
 def _track_headers(
@@ -321,7 +327,7 @@ def _track_headers(
     """(ids, types, first state positions) of every track, field by field in Python."""
     num = len(spans)
     ids = np.zeros(num, dtype=np.int64)
-    types = np.zeros(num, dtype=np.int8)
+    types = np.zeros(num, dtype=np.int64)
     first = np.zeros(num, dtype=np.int64)  # where each track's states start
     for i, (pos, end) in enumerate(spans):
         track_id = object_type = 0
@@ -336,9 +342,11 @@ def _track_headers(
                 value, pos = read_varint(data, pos + 1)
                 object_type = signed64(value)
             else:
-                if key >= 0x80:
+                if key >= 0x80 or key < 0x08:  # field number 0 is invalid protobuf
                     raise WireLayoutError("track field number above 15")
                 pos = skip_field(data, pos + 1, key & 7)
+        if pos > end:
+            raise WireLayoutError("field runs past the end of its track")
         ids[i] = track_id
         types[i] = object_type
         first[i] = pos
@@ -453,9 +461,11 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
                 body, body_end = pos, pos + length
                 pos = body_end
             else:
-                if key >= 0x80:
+                if key >= 0x80 or key < 0x08:  # field number 0 is invalid protobuf
                     raise WireLayoutError("map feature field number above 15")
                 pos = skip_field(data, pos, key & 7)
+        if pos != end:  # the last field ran past the feature: corrupt (generic path says so)
+            raise WireLayoutError("field runs past the end of its map feature")
         ids[f] = feature_id
         if not member:
             continue
@@ -483,10 +493,10 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
                 runs.append((total + points, pos, count, stride))
                 points += count
                 pos += count * stride
-            elif key == type_key:
+            elif key == type_key and key:
                 value, pos = read_varint(data, pos + 1)
                 subtype = value - (1 << 64) if value >= 1 << 63 else value
-            elif key < 0x80:
+            elif 0x08 <= key < 0x80:
                 wire_type = key & 7
                 pos += 1
                 if wire_type == 2:  # lane neighbours, boundaries, entry/exit lanes
@@ -496,10 +506,16 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
                     else:
                         length, pos = read_varint(data, pos)
                         pos += length
+                    # Packed entry/exit lanes must end on a whole varint, or protobuf
+                    # rejects the record; the skipped sub-messages are not checked.
+                    if member == 0x1A and key in (0x4A, 0x52) and length and data[pos - 1] >= 0x80:
+                        raise WireLayoutError("truncated packed varint")
                 else:
                     pos = skip_field(data, pos, wire_type)
             else:
                 raise WireLayoutError("map feature field number above 15")
+        if pos != body_end:
+            raise WireLayoutError("field runs past the end of its map feature member")
         if member == 0x3A and points == 0:
             points = 1  # an unset position reads as the point (0, 0, 0), as in protobuf
         types[f] = type_codes.get((member, subtype), 0)
@@ -542,9 +558,11 @@ def _read_signals(
                 slot += count
                 pos += count * stride
             else:
-                if key >= 0x80:
+                if key >= 0x80 or key < 0x08:  # field number 0 is invalid protobuf
                     raise WireLayoutError("dynamic map state field number above 15")
                 pos = skip_field(data, pos + 1, key & 7)
+        if pos != end:
+            raise WireLayoutError("field runs past the end of its dynamic map state")
         per_step.append(runs_here)
         slots = max(slots, slot)
     runs = _Runs()
@@ -562,7 +580,7 @@ def _read_signals(
     stops = _gather_into(np.zeros((total, 3)), groups, ("x", "y", "z"))
     return TrafficLights(
         lane_ids=np.where(valid, lane_ids, -1).reshape(steps, slots),
-        states=states.astype(np.int8).reshape(steps, slots),
+        states=signal_state_codes(states.reshape(steps, slots), valid.reshape(steps, slots), place),
         stop_points_m=stops.reshape(steps, slots, 3),
         valid=valid.reshape(steps, slots),
     )

@@ -37,7 +37,12 @@ from preprocess.scenario import (
     Tracks,
     TrafficLights,
 )
-from preprocess.womd_checks import RecordPlace, check_scenario
+from preprocess.womd_checks import (
+    RecordPlace,
+    check_scenario,
+    object_type_codes,
+    signal_state_codes,
+)
 
 PARTS: Final[tuple[str, ...]] = ("past", "current", "future")
 STATE_FLOATS: Final[tuple[str, ...]] = (
@@ -68,11 +73,16 @@ class _Features:
         self.features = features
         self.place = place
 
-    def floats(self, key: str) -> np.ndarray:
-        return np.asarray(self._list(key, "float_list").value, dtype=np.float32)
+    def floats(self, key: str, size: int | None = None) -> np.ndarray:
+        return self._sized(key, np.asarray(self._list(key, "float_list").value, np.float32), size)
 
-    def ints(self, key: str) -> np.ndarray:
-        return np.asarray(self._list(key, "int64_list").value, dtype=np.int64)
+    def ints(self, key: str, size: int | None = None) -> np.ndarray:
+        return self._sized(key, np.asarray(self._list(key, "int64_list").value, np.int64), size)
+
+    def _sized(self, key: str, values: np.ndarray, size: int | None) -> np.ndarray:
+        if size is not None and values.shape[0] != size:
+            raise self.place.invalid(f"{key} has {values.shape[0]} values, expected {size}")
+        return values
 
     def has(self, key: str) -> bool:
         return key in self.features
@@ -159,7 +169,7 @@ def decode_tf_example(
     pick = slice(None) if keep.all() else keep  # no copies when every slot is an agent
     tracks = Tracks(
         ids=ids,
-        types=feats.floats("state/type")[pick].astype(np.int8),
+        types=_object_types(feats.floats("state/type", num_slots)[pick], ids, place),
         xyz_m=np.stack(
             [cols["x"][pick], cols["y"][pick], cols["z"][pick]], axis=-1, dtype=np.float64
         ),
@@ -168,20 +178,20 @@ def decode_tf_example(
         velocity_mps=np.stack([cols["velocity_x"][pick], cols["velocity_y"][pick]], axis=-1),
         valid=valid[pick],
     )
-    sdc_slots = np.flatnonzero(feats.ints("state/is_sdc") > 0)
+    sdc_slots = np.flatnonzero(feats.ints("state/is_sdc", num_slots) > 0)
     if sdc_slots.size != 1 or not keep[sdc_slots[0]]:
         raise place.invalid(
             f"expected one valid state/is_sdc slot, found slots {sdc_slots.tolist()}"
         )
-    ttp_slots = np.flatnonzero((feats.ints("state/tracks_to_predict") > 0) & keep)
+    ttp_slots = np.flatnonzero((feats.ints("state/tracks_to_predict", num_slots) > 0) & keep)
     ooi_slots = (
-        np.flatnonzero((feats.ints("state/objects_of_interest") > 0) & keep)
+        np.flatnonzero((feats.ints("state/objects_of_interest", num_slots) > 0) & keep)
         if feats.has("state/objects_of_interest")
         else np.zeros(0, dtype=np.int64)
     )
     extras: dict[str, object] = {"slot_index": slot_index}
     if feats.has("state/difficulty_level"):
-        extras["difficulty"] = feats.ints("state/difficulty_level")[ttp_slots]
+        extras["difficulty"] = feats.ints("state/difficulty_level", num_slots)[ttp_slots]
     scenario = Scenario(
         scenario_id=_scenario_id(feats),
         timestamps_s=_timestamps(feats, num_slots, steps_per_part),
@@ -197,6 +207,15 @@ def decode_tf_example(
     )
     check_scenario(scenario, place, num_steps)
     return scenario
+
+
+def _object_types(values: np.ndarray, ids: np.ndarray, place: RecordPlace) -> np.ndarray:
+    """Convert the float `state/type` values to (A,) int8 ObjectType codes."""
+    whole = np.isfinite(values) & (values == np.round(values))
+    if not whole.all():
+        i = int(np.flatnonzero(~whole)[0])
+        raise place.invalid(f"track id {int(ids[i])} (track {i}) has state/type {values[i]}")
+    return object_type_codes(values.astype(np.int64), ids, place)
 
 
 def _steps_of(feats: _Features, part: str, num_slots: int) -> int:
@@ -229,7 +248,8 @@ def _timestamps(feats: _Features, num_slots: int, steps_per_part: list[int]) -> 
         key = f"state/{part}/timestamp_micros"
         micros = np.full(steps, -1, dtype=np.int64)
         if feats.has(key):
-            micros = feats.ints(key).reshape(num_slots, steps).max(axis=0, initial=-1)
+            per_slot = feats.ints(key, num_slots * steps).reshape(num_slots, steps)
+            micros = per_slot.max(axis=0, initial=-1)
         tl_key = f"traffic_light_state/{part}/timestamp_micros"
         if (micros < 0).any() and feats.has(tl_key):
             tl_micros = feats.ints(tl_key)
@@ -319,7 +339,7 @@ def _traffic_lights(feats: _Features, steps_per_part: list[int]) -> TrafficLight
 
     valid = part_array("valid", "int") > 0
     lane_ids = np.where(valid, part_array("id", "int"), -1)
-    states = np.where(valid, part_array("state", "int"), 0).astype(np.int8)
+    states = signal_state_codes(part_array("state", "int"), valid, feats.place)
     stops = np.stack([part_array(n, "float") for n in ("x", "y", "z")], axis=-1)
     stops = np.where(valid[..., None], stops, 0.0).astype(np.float64)
     return TrafficLights(lane_ids=lane_ids, states=states, stop_points_m=stops, valid=valid)

@@ -166,11 +166,15 @@ def _compile_body(
         spec = schema.get(number)
         if spec is None:  # unknown field: its bytes must only be skippable the same way
             if wire_type == WIRE_LEN:
+                if record[pos] >= 0x80:
+                    raise WireLayoutError("unknown field of 128 bytes or more")
                 checks.append((pos, record[pos]))
             elif wire_type == WIRE_VARINT:
                 width = read_varint(record, pos)[1] - pos
                 varints.append(("", pos, width))
             pos = skip_field(record, pos, wire_type)
+            if pos > end:
+                raise WireLayoutError("field runs past the end of its message")
             continue
         if spec.kind in _FIXED_WIDTH:
             expected_wire, fmt = _FIXED_WIDTH[spec.kind]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import random
 import struct
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -420,3 +421,75 @@ def test_packed_float_bytes_are_little_endian_float32(scenarios: list[Scenario])
     xs = example.features.feature["roadgraph_samples/xyz"].float_list.value
     packed = struct.pack(f"<{len(xs)}f", *xs)
     assert packed in data
+
+
+# --- fuzzing: random byte changes ----------------------------------------------------------
+
+
+def _mutations(base: bytes, seed: int, trials: int) -> Iterator[bytes]:
+    rng = random.Random(seed)
+    for _ in range(trials):
+        data = bytearray(base)
+        for _ in range(rng.choice([1, 1, 2, 5])):
+            data[rng.randrange(len(data))] = rng.randrange(256)
+        yield bytes(data)
+
+
+def _outcome(fn, data: bytes) -> tuple[Scenario | None, Exception | None]:
+    try:
+        return fn(data, PLACE), None
+    except (NotWomdError, InvalidScenarioError) as exc:
+        return None, exc
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_fuzzed_scenarios_decode_as_the_generic_path_says(seed: int) -> None:
+    # Whatever the damage, the fast decoder (with its fallback) gives the generic decoder's
+    # arrays or the generic decoder's error, never a crash or other numbers.
+    from preprocess.womd_scenario import decode_scenario
+
+    base = encode_scenario_proto(build_scenario("left_turn", 1))
+    outcomes = {"same": 0, "error": 0}
+    for data in _mutations(base, seed, 150):
+        fast, fast_error = _outcome(decode_scenario, data)
+        generic, generic_error = _outcome(decode_scenario_generic, data)
+        if generic_error is not None or fast_error is not None:
+            assert repr(fast_error) == repr(generic_error)
+            outcomes["error"] += 1
+        else:
+            assert fast is not None and generic is not None
+            assert_same_scenario(fast, generic)
+            outcomes["same"] += 1
+    assert outcomes["same"] > 50 and outcomes["error"] > 20  # both kinds were exercised
+
+
+def test_fuzzed_tf_examples_decode_or_raise_input_errors() -> None:
+    base = encode(build_scenario("pedestrian", 3), SourceFormat.TF_EXAMPLE)
+    errors = 0
+    for data in _mutations(base, 2, 150):
+        try:
+            _decode(data, SourceFormat.TF_EXAMPLE)
+        except (NotWomdError, InvalidScenarioError):
+            errors += 1
+    assert 0 < errors < 150
+
+
+def test_unknown_object_type_and_signal_state_codes(scenarios: list[Scenario]) -> None:
+    msg = womd_proto.Scenario.FromString(encode_scenario_proto(scenarios[0]))
+    msg.tracks[4].object_type = 9
+    with pytest.raises(InvalidScenarioError) as info:
+        _decode(msg.SerializeToString(), SourceFormat.SCENARIO)
+    assert str(info.value) == WHERE + (
+        "track id 1502 (track 4) has object_type 9, not an ObjectType code (0-4)"
+    )
+    msg = womd_proto.Scenario.FromString(encode_scenario_proto(scenarios[0]))
+    msg.dynamic_map_states[12].lane_states[2].state = 300
+    with pytest.raises(InvalidScenarioError) as info:
+        _decode(msg.SerializeToString(), SourceFormat.SCENARIO)
+    assert str(info.value) == WHERE + (
+        "traffic-light state 300 at step 12, slot 2 is not a SignalState code (0-8)"
+    )
+    example = womd_proto.Example.FromString(encode(scenarios[0], SourceFormat.TF_EXAMPLE))
+    example.features.feature["state/type"].float_list.value[4] = 2.5
+    with pytest.raises(InvalidScenarioError, match=r"track id 1502 \(track 4\) has state/type 2.5"):
+        _decode(example.SerializeToString(), SourceFormat.TF_EXAMPLE)
