@@ -20,6 +20,7 @@ np.asarray, which copies the C array in one go (about 25 us for 60000 floats).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, Final
 
@@ -376,8 +377,7 @@ def encode_tf_example(
     bounds = {"past": (0, cti), "current": (cti, cti + 1), "future": (cti + 1, steps)}
     valid = np.zeros((agent_slots, steps), dtype=bool)
     valid[:num] = tracks.valid
-    speed = np.hypot(tracks.velocity_mps[..., 0], tracks.velocity_mps[..., 1])
-    vel_yaw = np.arctan2(tracks.velocity_mps[..., 1], tracks.velocity_mps[..., 0])
+    speed, vel_yaw = _speed_and_yaw(tracks.velocity_mps)
     per_step = {
         "x": tracks.xyz_m[..., 0], "y": tracks.xyz_m[..., 1], "z": tracks.xyz_m[..., 2],
         "length": tracks.size_m[..., 0], "width": tracks.size_m[..., 1],
@@ -387,17 +387,15 @@ def encode_tf_example(
     }  # fmt: skip
     micros = np.round(scenario.timestamps_s * 1e6).astype(np.int64)
     for part, (lo, hi) in bounds.items():
-        for name, values in per_step.items():
+        for name, per_track in per_step.items():
             slots = np.full((agent_slots, steps), -1.0, dtype=np.float32)
-            slots[:num] = values
+            slots[:num] = per_track
             slots[~valid] = -1.0
             feats[f"state/{part}/{name}"] = ("float", slots[:, lo:hi].ravel().tolist())
         feats[f"state/{part}/valid"] = ("int", valid[:, lo:hi].astype(np.int64).ravel().tolist())
         stamps = np.where(valid, micros[None, :], -1)[:, lo:hi]
         feats[f"state/{part}/timestamp_micros"] = ("int", stamps.ravel().tolist())
-    slot_flags = _slot_columns(scenario, agent_slots)
-    for key, (kind, values) in slot_flags.items():
-        feats[key] = (kind, values)
+    feats.update(_slot_columns(scenario, agent_slots))
     feats["scenario/id"] = ("bytes", [scenario.scenario_id.encode("utf-8")])
     feats.update(_roadgraph_features(scenario.map, roadgraph_samples))
     feats.update(_signal_features(scenario, bounds, micros, signal_slots))
@@ -413,6 +411,22 @@ def encode_tf_example(
         else:
             raise ValueError(f"unknown feature kind {kind!r}")
     return bytes(example.SerializeToString(deterministic=True))
+
+
+def _speed_and_yaw(velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Compute (A, T) speed and velocity yaw, the same bits on every machine.
+
+    numpy may dispatch transcendental functions to SIMD code that differs in the last bit
+    between CPUs, which would make `rap fixtures check` fail elsewhere; the square root is
+    exact IEEE arithmetic, atan2 comes from libm and is rounded to 1e-6 rad.
+    """
+    v = velocity_mps.astype(np.float64)
+    speed = np.sqrt(v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1])
+    yaw = [
+        round(math.atan2(y, x), 6)
+        for x, y in zip(v[..., 0].ravel(), v[..., 1].ravel(), strict=True)
+    ]
+    return speed, np.asarray(yaw, dtype=np.float64).reshape(v.shape[:-1])
 
 
 def _slot_columns(scenario: Scenario, agent_slots: int) -> dict[str, tuple[str, list[Any]]]:
