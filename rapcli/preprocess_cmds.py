@@ -109,7 +109,7 @@ def inspect_cmd(
 
     try:
         report = inspect_shards(path, sample_index=index)
-    except (SchemaVersionError, ValueError) as exc:
+    except (SchemaVersionError, ValueError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     render_inspect(report)
@@ -135,7 +135,7 @@ def plot_scene_cmd(
     roles = RoleAssignment.SWAPPED if swapped else RoleAssignment.STORED
     try:
         path = plot_scene(shard, index, out, roles=roles)
-    except (IndexError, ValueError) as exc:
+    except (IndexError, ValueError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     typer.echo(f"wrote {path}")
