@@ -5,10 +5,12 @@ ObjectState, MapPoint and traffic-signal state is read by numpy, as fixed-stride
 arrays (see `preprocess.womd_wire`).
 
 It produces exactly the arrays of the generic decoder (`womd_scenario.decode_scenario_generic`,
-tested on the real records and on fixtures with irregular layouts). Anything it does not
-handle - a layout that differs between records of one length, a repeated singular message,
-a field number above 15 inside a state - raises `WireLayoutError`, and
-`womd_scenario.decode_scenario` then takes the generic path for that record.
+tested on the real records, on fixtures with irregular layouts and on fuzzed records).
+Anything it does not handle - a layout that differs between records of one length, a
+repeated singular message, a field number above 15 inside a state, a field running past its
+parent - raises `WireLayoutError`, and `womd_scenario.decode_scenario` then takes the
+generic path for that record (as it does for records with bad content, so that the error
+reported is always the generic path's). docs/formats.md describes the method and timings.
 """
 
 from __future__ import annotations
@@ -78,29 +80,25 @@ _FEATURE_KEYS: Final[dict[int, tuple[str, int, int]]] = {
 }
 
 
-class _Runs:
-    """Runs of fixed-stride sub-messages to read, as (destination start, source, count, stride).
+def read_runs(
+    data: bytes, runs: list[tuple[int, int, int, int]], schema: dict[int, FieldSpec]
+) -> list[tuple[np.ndarray, Columns]]:
+    """Decode runs of fixed-stride sub-messages; per stride: (destinations, columns).
 
-    Hot loops append to `items` directly (a method call per run costs more than the scan).
+    Args:
+        data: the record.
+        runs: (destination start, byte position of the first element's key, count, stride).
+        schema: the sub-message's fields.
     """
-
-    def __init__(self, table: np.ndarray | None = None) -> None:
-        self.items: list[tuple[int, int, int, int]] = []
-        self.table = table
-
-    def read(self, data: bytes, schema: dict[int, FieldSpec]) -> list[tuple[np.ndarray, Columns]]:
-        """Per stride: (destination indices, decoded columns)."""
-        table = self.table
-        if table is None:
-            table = np.asarray(self.items, dtype=np.int64).reshape(-1, 4)
-        if table.shape[0] == 0:
-            return []
-        counts = table[:, 2]
-        first = np.cumsum(counts) - counts
-        k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(first, counts)
-        positions = np.repeat(table[:, 1], counts) + k * np.repeat(table[:, 3], counts)
-        dest = np.repeat(table[:, 0], counts) + k
-        return read_groups(data, positions, dest, np.repeat(table[:, 3], counts), schema)
+    table = np.asarray(runs, dtype=np.int64).reshape(-1, 4)
+    if table.shape[0] == 0:
+        return []
+    counts = table[:, 2]
+    first = np.cumsum(counts) - counts
+    k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(first, counts)
+    positions = np.repeat(table[:, 1], counts) + k * np.repeat(table[:, 3], counts)
+    dest = np.repeat(table[:, 0], counts) + k
+    return read_groups(data, positions, dest, np.repeat(table[:, 3], counts), schema)
 
 
 def read_groups(
@@ -521,7 +519,7 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
         types[f] = type_codes.get((member, subtype), 0)
         counts[f + 1] = points
         total += points
-    groups = _Runs(np.asarray(runs, dtype=np.int64).reshape(-1, 4)).read(data, MAP_POINT)
+    groups = read_runs(data, runs, MAP_POINT)
     points_m = _gather_into(np.zeros((total, 3)), groups, ("x", "y", "z"))
     return MapFeatures(ids=ids, types=types, point_offsets=np.cumsum(counts), points_m=points_m)
 
@@ -565,11 +563,12 @@ def _read_signals(
             raise WireLayoutError("field runs past the end of its dynamic map state")
         per_step.append(runs_here)
         slots = max(slots, slot)
-    runs = _Runs()
-    for t, runs_here in enumerate(per_step):
-        for slot, src, count, stride in runs_here:
-            runs.items.append((t * slots + slot, src, count, stride))
-    groups = runs.read(data, LANE_STATE)
+    runs = [
+        (t * slots + slot, src, count, stride)
+        for t, runs_here in enumerate(per_step)
+        for slot, src, count, stride in runs_here
+    ]
+    groups = read_runs(data, runs, LANE_STATE)
     total = steps * slots
     valid = np.zeros(total, dtype=bool)
     for dest, _ in groups:
