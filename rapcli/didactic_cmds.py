@@ -10,11 +10,11 @@ are imported inside the functions so that `rap --help` stays fast.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rapcli.apps import app, plot_app, train_app  # noqa: F401  (plot_app: figures below)
+from rapcli.apps import app, plot_app, train_app
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
@@ -170,3 +170,83 @@ def didactic_cmd(
     _print_table(rows, resolved, f"Table 3, preset {resolved.name}")
     typer.echo("timings (s): " + ", ".join(f"{k}={v}" for k, v in timings.items()
                                            if k.endswith("_s")))
+
+
+def _figure_inputs(preset: str, cvae: Path, biaser: Path) -> tuple[Any, Any, Any, Any]:
+    """Load the preset, both models and the TTC cost config for a figure command."""
+    import torch
+
+    from models.didactic.checkpoints import load_biaser, load_cvae
+    from models.didactic.train_biaser import cost_config_of
+    from models.training.checkpoint import CheckpointError
+
+    resolved = _load(preset)
+    torch.set_num_threads(resolved.torch_threads)
+    try:
+        cvae_model, _, _ = load_cvae(cvae, expect_model=resolved.model)
+        biaser_model, _, _ = load_biaser(biaser, expect_model=resolved.model)
+    except CheckpointError as exc:
+        _fail(exc)
+    return resolved, cvae_model, biaser_model, cost_config_of(resolved)
+
+
+def _write_numbers(out: Path, numbers: dict[str, Any]) -> None:
+    from models.training.config_io import write_json_atomic
+
+    write_json_atomic(out.with_suffix(".json"), numbers)
+    typer.echo(f"wrote {out} and {out.with_suffix('.json')}")
+
+
+OutPng = Annotated[Path, typer.Option(help="PNG to write (the plotted numbers go beside it "
+                                           "as .json).")]
+
+
+@plot_app.command("travel-histogram")
+def plot_travel_histogram_cmd(
+    cvae: CvaeOpt, biaser: BiaserOpt, out: OutPng, preset: PresetOpt = "didactic",
+    scene: Annotated[str, typer.Option(help="safer-slow (the paper's figure) or "
+                                            "safer-fast.")] = "safer-slow",
+    sigma: Annotated[float, typer.Option(help="Risk level of the biased panel.")] = 0.95,
+    samples: Annotated[int, typer.Option(help="Episodes / forecasts per panel.")] = 4000,
+    seed: Annotated[int, typer.Option(help="Seed of episodes and samples.")] = 0,
+) -> None:
+    """Travel-distance histograms coloured by mean TTC cost: truth, unbiased, biased."""
+    from models.didactic.figures import plot_travel_histogram
+
+    _, cvae_m, biaser_m, cost = _figure_inputs(preset, cvae, biaser)
+    _write_numbers(out, plot_travel_histogram(cvae_m, biaser_m, out, cost, scene, sigma,
+                                              samples, seed))
+
+
+@plot_app.command("risk-vs-samples")
+def plot_risk_vs_samples_cmd(
+    cvae: CvaeOpt, biaser: BiaserOpt, out: OutPng, preset: PresetOpt = "didactic",
+    scenes: Annotated[int, typer.Option(help="First N validation scenes.")] = 1000,
+    max_samples: Annotated[int, typer.Option(help="Largest number of samples.")] = 256,
+    reference_samples: Annotated[int, typer.Option(help="Unbiased samples of the "
+                                                        "reference CVaR.")] = 4096,
+    seed: Annotated[int, typer.Option(help="Seed of all samples.")] = 0,
+) -> None:
+    """Risk-estimation error vs number of samples (1..256), biased vs Monte-Carlo CVaR."""
+    from models.didactic.data import head, load_splits
+    from models.didactic.figures import plot_risk_vs_samples
+
+    resolved, cvae_m, biaser_m, cost = _figure_inputs(preset, cvae, biaser)
+    _, val = load_splits(resolved.data)
+    numbers = plot_risk_vs_samples(cvae_m, biaser_m, head(val, scenes), out, cost,
+                                   max_samples=max_samples,
+                                   reference_samples=reference_samples, seed=seed)
+    _write_numbers(out, numbers)
+
+
+@plot_app.command("latent")
+def plot_latent_cmd(
+    cvae: CvaeOpt, biaser: BiaserOpt, out: OutPng, preset: PresetOpt = "didactic",
+    scene: Annotated[str, typer.Option(help="safer-slow or safer-fast.")] = "safer-slow",
+    seed: Annotated[int, typer.Option(help="Seed of the scene's episode.")] = 0,
+) -> None:
+    """2-D latent map of the decoded forecast's cost, biased distributions as ellipses."""
+    from models.didactic.figures import plot_latent
+
+    _, cvae_m, biaser_m, cost = _figure_inputs(preset, cvae, biaser)
+    _write_numbers(out, plot_latent(cvae_m, biaser_m, out, cost, scene, seed=seed))

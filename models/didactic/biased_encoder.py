@@ -20,10 +20,12 @@ from models.didactic.networks import GaussianEncoder
 class BiasedEncoder(nn.Module):
     """MLP over [pedestrian past, sigma, robot future] -> biased latent Gaussian."""
 
-    def __init__(self, config: ModelConfig, residual: bool = True) -> None:
+    def __init__(self, config: ModelConfig, residual: bool = True,
+                 sigma_gate: bool = True) -> None:
         super().__init__()
         self.config = config
         self.residual = residual
+        self.sigma_gate = sigma_gate
         in_dim = 2 * config.past_steps + 1 + 2 * config.future_steps
         self.encoder = GaussianEncoder(in_dim, config.latent_dim, config.hidden_dim,
                                        config.hidden_layers, config.min_logvar,
@@ -55,7 +57,12 @@ class BiasedEncoder(nn.Module):
         mu, logvar = self.encoder(features)
         if not self.residual:
             return mu, logvar
-        # Residual form: an offset to the inferred prior (see BiaserTrainConfig.residual).
+        # Residual form: an offset to the inferred prior (see BiaserTrainConfig.residual),
+        # optionally scaled by sigma (BiaserTrainConfig.sigma_gate): CVaR_0 is the mean, so
+        # at sigma = 0 the prior itself is the KL-minimal solution of the paper's eq. 4.
+        if self.sigma_gate:
+            gate = sigma.to(mu.dtype).unsqueeze(-1)
+            mu, logvar = gate * mu, gate * logvar
         return (context.prior_mu + mu,
                 torch.clamp(context.prior_logvar + logvar, self.config.min_logvar,
                             self.config.max_logvar))

@@ -61,7 +61,8 @@ def load_biaser(
     model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
     if expect_model is not None:
         check_config(path, {"model": config["model"]}, {"model": to_jsonable(expect_model)})
-    biaser = BiasedEncoder(model_cfg, residual=bool(config["biaser"].get("residual", True)))
+    biaser = BiasedEncoder(model_cfg, residual=bool(config["biaser"].get("residual", True)),
+                           sigma_gate=bool(config["biaser"].get("sigma_gate", False)))
     biaser.load_state_dict(payload["modules"]["biaser"])
     biaser.eval()
     biaser.requires_grad_(False)

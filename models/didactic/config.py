@@ -142,11 +142,17 @@ class BiaserTrainConfig:
         alpha_plus_beta: alpha + beta, kept fixed.
         val_sigmas: risk levels of the per-epoch validation risk error.
         val_size: validation scenes used per epoch (None = all of them).
+        train_size: training scenes used by this phase (None = all): the K1 cache costs
+            K1 decoder passes and cost evaluations per scene, the dominant CPU cost.
         seed: seeds initialisation, shuffling, sigma and latent noise.
         latent_sampling: how the K2 biased latents are drawn in training: "rqmc"
             (randomised Sobol points, unbiased with a lower variance of r_hat, which the
             asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"
             (the paper).
+        sigma_gate: with ``residual``, the offset is multiplied by sigma, so sigma = 0 gives
+            exactly the inferred prior (CVaR_0 is the mean: the prior is then the KL-minimal
+            solution) and the offset must grow with sigma; without it the encoder learned
+            an almost sigma-independent offset here (over-estimating at low sigma).
         residual: the biased encoder predicts an offset to the inferred prior,
             (mu_b, logvar_b) = (mu_x, logvar_x) + f_psi(x, sigma, y_robot), with its last layer
             zero-initialised, so training starts from the unbiased distribution (KL = 0,
@@ -168,8 +174,10 @@ class BiaserTrainConfig:
     alpha_plus_beta: float = 1.0
     val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 0.95, 1.0)
     val_size: int | None = None
+    train_size: int | None = None
     seed: int = 0
     residual: bool = True
+    sigma_gate: bool = True
     latent_sampling: str = "rqmc"
 
     def __post_init__(self) -> None:
@@ -203,8 +211,10 @@ class BiaserTrainConfig:
             raise ValueError(
                 f"biaser.latent_sampling must be 'rqmc' or 'iid', got {self.latent_sampling!r}"
             )
-        if self.val_size is not None and self.val_size < 1:
-            raise ValueError(f"biaser.val_size must be None or >= 1, got {self.val_size!r}")
+        for name in ("val_size", "train_size"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise ValueError(f"biaser.{name} must be None or an integer >= 1, got {value!r}")
 
 
 @dataclass(frozen=True)

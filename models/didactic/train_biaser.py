@@ -11,6 +11,7 @@ smallest minFDE, which this phase cannot change for the unbiased model.
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,7 +47,8 @@ from models.training.trainer import Selection, Trainer, TrainerConfig, TrainResu
 BIASER_PHASE = "biaser"
 CACHE_SEED_OFFSET = 7_919
 VAL_SEED_OFFSET = 1_000_003
-VAL_RISK_SAMPLES = 4  # the risk error(4) of Table 3
+VAL_RISK_SAMPLES = 4
+K1_CACHE_NAME = "k1_costs.pt"  # the risk error(4) of Table 3
 
 
 def cost_config_of(preset: DidacticPreset) -> TTCCostConfig:
@@ -71,23 +73,50 @@ class BiaserTask:
     """:class:`models.training.trainer.TrainTask` of Algorithm 1."""
 
     def __init__(self, preset: DidacticPreset, cvae: DidacticCVAE, train: TrajectoryData,
-                 val: TrajectoryData, progress: bool = True) -> None:
+                 val: TrajectoryData, progress: bool = True,
+                 cache_file: Path | None = None) -> None:
         cfg = preset.biaser
         self.preset = preset
         self.cvae = cvae
         self.train = train
         self.val = val
         self.cost_config = cost_config_of(preset)
-        self.biaser = BiasedEncoder(preset.model, residual=cfg.residual)
+        self.biaser = BiasedEncoder(preset.model, residual=cfg.residual,
+                                    sigma_gate=cfg.sigma_gate)
         self.modules: dict[str, nn.Module] = {"biaser": self.biaser}
         self.schedule = PenaltySchedule(cfg.ratio_start, cfg.ratio_growth, cfg.ratio_max,
                                         cfg.alpha_plus_beta)
+        self.train_costs, self.val_costs = self._cached_costs(cache_file, progress)
+
+    def _cached_costs(self, cache_file: Path | None, progress: bool) -> tuple[Tensor, Tensor]:
+        """K1 sorted unbiased costs of train and val; reused from ``cache_file`` if it matches.
+
+        The file is keyed by the CVAE's weights (a checksum), K1, the seed and the sizes, so
+        a resumed run does not redo the most expensive step and never reuses a stale cache.
+        """
+        cfg = self.preset.biaser
+        key = {"k1": cfg.k1, "seed": cfg.seed, "n_train": len(self.train),
+               "n_val": len(self.val), "cost": self.cost_config.to_dict(),
+               "cvae_checksum": float(sum(p.double().sum() for p in self.cvae.parameters())),
+               "data_checksum": float(self.train.agent_past.double().sum()
+                                      + self.val.agent_past.double().sum())}
+        if cache_file is not None and cache_file.is_file():
+            payload = torch.load(cache_file, weights_only=False)
+            if payload.get("key") == key:
+                print(f"reusing K1 costs from {cache_file}", file=sys.stderr, flush=True)
+                return payload["train"], payload["val"]
         cache_gen = torch.Generator().manual_seed(cfg.seed + CACHE_SEED_OFFSET)
-        self.train_costs = unbiased_sorted_costs(cvae, train, cfg.k1, self.cost_config,
-                                                 cache_gen, progress=progress,
-                                                 desc="K1 costs (train)")
-        self.val_costs = unbiased_sorted_costs(cvae, val, cfg.k1, self.cost_config, cache_gen,
-                                               progress=progress, desc="K1 costs (val)")
+        train_costs = unbiased_sorted_costs(self.cvae, self.train, cfg.k1, self.cost_config,
+                                            cache_gen, progress=progress,
+                                            desc="K1 costs (train)")
+        val_costs = unbiased_sorted_costs(self.cvae, self.val, cfg.k1, self.cost_config,
+                                          cache_gen, progress=progress, desc="K1 costs (val)")
+        if cache_file is not None:
+            cache_file.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache_file.with_name(f".{cache_file.name}.tmp")
+            torch.save({"key": key, "train": train_costs, "val": val_costs}, tmp)
+            os.replace(tmp, cache_file)
+        return train_costs, val_costs
 
     def make_optimizer(self) -> torch.optim.Optimizer:
         """Adam over the biased encoder only (theta, phi frozen)."""
@@ -175,12 +204,13 @@ def train_biaser(
     """
     cvae, cvae_config, cvae_path = load_cvae(cvae_dir, expect_model=preset.model)
     train, val = data if data is not None else load_splits(preset.data)
-    train = head(train, preset.data.train_size)
+    train = head(head(train, preset.data.train_size), preset.biaser.train_size)
     val = head(head(val, preset.data.val_size), preset.biaser.val_size)
     generator = seeded_setup(preset.biaser.seed, preset.torch_threads)
     print(f"caching K1={preset.biaser.k1} unbiased costs for {len(train)} + {len(val)} scenes",
           file=sys.stderr, flush=True)
-    task = BiaserTask(preset, cvae, train, val, progress=progress)
+    task = BiaserTask(preset, cvae, train, val, progress=progress,
+                      cache_file=out_dir / K1_CACHE_NAME)
     trainer_cfg = TrainerConfig(
         out_dir=out_dir, epochs=preset.biaser.epochs, seed=preset.biaser.seed,
         selection_metric="val_risk_abs_error", selection=Selection.MIN,

@@ -1,0 +1,85 @@
+"""CLI smoke test: the tiny preset through `rap train cvae`, `rap train biaser`, `rap eval`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from rapcli.main import app
+
+runner = CliRunner()
+
+
+def _tiny_preset(tmp_path: Path) -> str:
+    """The tiny preset, smaller still, as a JSON file (data cached under tmp_path)."""
+    from models.didactic.presets import PRESETS_DIR
+
+    raw = json.loads((PRESETS_DIR / "didactic-tiny.json").read_text())
+    raw["data"] = {"train_size": 400, "val_size": 100, "cache_dir": str(tmp_path / "data")}
+    raw["cvae"]["epochs"] = 2
+    raw["biaser"].update({"epochs": 2, "k1": 32, "k2": 4})
+    raw["eval"].update({"reference_samples": 64})
+    path = tmp_path / "smoke.json"
+    path.write_text(json.dumps(raw))
+    return str(path)
+
+
+def test_command_list() -> None:
+    result = runner.invoke(app, ["train", "--help"])
+    assert result.exit_code == 0
+    assert "cvae" in result.output and "biaser" in result.output
+    for command in ("eval", "didactic"):
+        assert runner.invoke(app, [command, "--help"]).exit_code == 0
+    plot = runner.invoke(app, ["plot", "--help"]).output
+    for name in ("travel-histogram", "risk-vs-samples", "latent"):
+        assert name in plot
+
+
+def test_tiny_pipeline_through_the_cli(tmp_path: Path) -> None:
+    preset = _tiny_preset(tmp_path)
+    cvae, biaser, out = tmp_path / "cvae", tmp_path / "biaser", tmp_path / "eval"
+
+    result = runner.invoke(app, ["train", "cvae", "--preset", preset, "--out", str(cvae),
+                                 "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "best epoch" in result.output
+    expected = ["best.pt", "config.json", "last.pt", "metrics.csv", "metrics.jsonl"]
+    assert sorted(p.name for p in cvae.iterdir()) == expected
+
+    again = runner.invoke(app, ["train", "cvae", "--preset", preset, "--out", str(cvae),
+                                "--no-progress"])
+    assert again.exit_code == 2 and "already exists" in again.output
+
+    result = runner.invoke(app, ["train", "biaser", "--preset", preset, "--cvae", str(cvae),
+                                 "--out", str(biaser), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in biaser.iterdir()) == sorted([*expected, "k1_costs.pt"])
+
+    result = runner.invoke(app, ["eval", "--preset", preset, "--cvae", str(cvae), "--biaser",
+                                 str(biaser), "--sigma", "0", "0.5", "0.95", "--out", str(out),
+                                 "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.iterdir()) == [
+        "config.json", "table3.csv", "table3.json", "table3.md"]
+    table = json.loads((out / "table3.json").read_text())
+    assert [r["sigma"] for r in table["rows"]] == [None, 0.0, 0.5, 0.95]
+    assert table["rows"][0]["model"] == "unbiased CVAE"
+    assert table["rows"][0]["risk_error_mean"] is None
+    assert all(r["n_scenes"] == 100 for r in table["rows"])
+    md = (out / "table3.md").read_text().splitlines()
+    assert md[0] == ("| model | sigma | minFDE(16) | FDE(1) | risk error(4) | "
+                     "risk abs error(4) |")
+    assert len(md) == 2 + 4
+    assert "Table 3" in result.output
+
+
+@pytest.mark.parametrize("bad", [["--sigma", "1.5"], ["--preset", "nope"]],
+                         ids=["sigma-out-of-range", "unknown-preset"])
+def test_bad_arguments_are_refused(tmp_path: Path, bad: list[str]) -> None:
+    args = ["eval", "--cvae", str(tmp_path), "--biaser", str(tmp_path), "--out",
+            str(tmp_path / "o"), *bad]
+    result = runner.invoke(app, args)
+    assert result.exit_code != 0
