@@ -93,12 +93,22 @@ def read_runs(
     table = np.asarray(runs, dtype=np.int64).reshape(-1, 4)
     if table.shape[0] == 0:
         return []
-    counts = table[:, 2]
-    first = np.cumsum(counts) - counts
-    k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(first, counts)
-    positions = np.repeat(table[:, 1], counts) + k * np.repeat(table[:, 3], counts)
-    dest = np.repeat(table[:, 0], counts) + k
-    return read_groups(data, positions, dest, np.repeat(table[:, 3], counts), schema)
+    out = []
+    view = memoryview(data)
+    for stride in np.flatnonzero(np.bincount(table[:, 3])).tolist():
+        rows = table[table[:, 3] == stride]
+        counts = rows[:, 2]
+        first = np.cumsum(counts) - counts
+        k = np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(first, counts)
+        dest = np.repeat(rows[:, 0], counts) + k
+        # Long runs (map polylines: ~65 points each) are cheaper to join as byte slices;
+        # per-element gathers win for many short runs (see read_groups for the states).
+        starts = rows[:, 1]
+        stops = starts + counts * stride
+        records = b"".join(map(view.__getitem__, map(slice, starts.tolist(), stops.tolist())))
+        layout = compile_layout(records[:stride], schema)
+        out.append((dest, decode_layout(records, layout)))
+    return out
 
 
 def read_groups(
