@@ -62,7 +62,7 @@ def check_scenario(
         raise place.invalid(f"tracks_to_predict {ttp.tolist()} not all in [0, {num_tracks})")
     _check_finite_states(scenario, place)
     points = scenario.map.points_m
-    if points.size and not np.isfinite(points).all():
+    if points.size and not _all_finite(points):
         point = int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])
         feature = int(np.searchsorted(scenario.map.point_offsets, point, side="right") - 1)
         raise place.invalid(
@@ -76,11 +76,23 @@ def check_scenario(
         raise place.invalid(f"non-finite traffic-light stop point at step {step}, slot {slot}")
 
 
+def _all_finite(values: np.ndarray) -> bool:
+    """Tell whether every value is finite, in one pass when it is.
+
+    A finite sum proves it (inf and NaN propagate through a sum); only an infinite or NaN
+    sum needs the element-wise test.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        if np.isfinite(values.sum(dtype=np.float64)):
+            return True
+    return bool(np.isfinite(values).all())
+
+
 def _check_finite_states(scenario: Scenario, place: RecordPlace) -> None:
     tracks = scenario.tracks
     arrays = (tracks.xyz_m, tracks.size_m, tracks.heading_rad, tracks.velocity_mps)
     # Flat reductions first: numpy reduces over a length-3 last axis ~50x slower.
-    if all(np.isfinite(a).all() for a in arrays):
+    if all(_all_finite(a) for a in arrays):
         return
     finite = (
         np.isfinite(tracks.xyz_m).all(axis=-1)

@@ -283,17 +283,19 @@ def _read_tracks(
     )
     total = num * steps
     xyz = _gather_into(np.zeros((total, 3)), groups, ("center_x", "center_y", "center_z"))
-    # The six float fields lie one key byte apart: one block, one scatter (womd_wire.Columns).
-    floats = _gather_into(np.zeros((total, 6), np.float32), groups, _STATE_COLUMNS[3:])
+    # Separate contiguous outputs: views into one (A*T, 6) block would save a scatter but make
+    # every later reduction over them ~8x slower (a length-3 inner loop with a 24-byte stride).
+    size = _gather_into(np.zeros((total, 3), np.float32), groups, _STATE_COLUMNS[3:6])
+    heading = _gather_into(np.zeros(total, np.float32), groups, ("heading",))
+    velocity = _gather_into(np.zeros((total, 2), np.float32), groups, _STATE_COLUMNS[7:9])
     valid = _gather_into(np.zeros(total, np.int64), groups, ("valid",))
     return Tracks(
         ids=ids,
         types=object_type_codes(types, ids, place),
         xyz_m=xyz.reshape(num, steps, 3),
-        # Views into one (A*T, 6) block: copying them out costs 0.2-0.3 ms per record.
-        size_m=floats[:, 0:3].reshape(num, steps, 3),
-        heading_rad=floats[:, 3].reshape(num, steps),
-        velocity_mps=floats[:, 4:6].reshape(num, steps, 2),
+        size_m=size.reshape(num, steps, 3),
+        heading_rad=heading.reshape(num, steps),
+        velocity_mps=velocity.reshape(num, steps, 2),
         valid=(valid != 0).reshape(num, steps),
     )
 
