@@ -445,9 +445,10 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
     """
     type_codes = _map_type_table()
     num = len(spans)
-    ids = np.zeros(num, dtype=np.int64)
-    types = np.zeros(num, dtype=np.int8)
-    counts = np.zeros(num + 1, dtype=np.int64)
+    # Python lists, converted once at the end: numpy item assignment costs ~0.1 us a call.
+    ids = [0] * num
+    types = [0] * num
+    counts = [0] * (num + 1)
     runs: list[tuple[int, int, int, int]] = []
     total = 0
     for f, (pos, end) in enumerate(spans):
@@ -457,8 +458,12 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
             key = data[pos]
             pos += 1
             if key == 0x08:
-                value, pos = read_varint(data, pos)
-                feature_id = value - (1 << 64) if value >= 1 << 63 else value
+                b0 = data[pos]
+                if b0 < 0x80:
+                    feature_id, pos = b0, pos + 1
+                else:
+                    value, pos = read_varint(data, pos)
+                    feature_id = value - (1 << 64) if value >= 1 << 63 else value
             elif key in _FEATURE_KEYS:
                 if member:
                     raise WireLayoutError("map feature with more than one oneof member")
@@ -504,8 +509,12 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
                 points += count
                 pos += count * stride
             elif key == type_key and key:
-                value, pos = read_varint(data, pos + 1)
-                subtype = value - (1 << 64) if value >= 1 << 63 else value
+                b0 = data[pos + 1]
+                if b0 < 0x80:
+                    subtype, pos = b0, pos + 2
+                else:
+                    value, pos = read_varint(data, pos + 1)
+                    subtype = value - (1 << 64) if value >= 1 << 63 else value
             elif 0x08 <= key < 0x80:
                 wire_type = key & 7
                 pos += 1
@@ -533,7 +542,12 @@ def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
         total += points
     groups = read_runs(data, runs, MAP_POINT)
     points_m = _gather_into(np.zeros((total, 3)), groups, ("x", "y", "z"))
-    return MapFeatures(ids=ids, types=types, point_offsets=np.cumsum(counts), points_m=points_m)
+    return MapFeatures(
+        ids=np.asarray(ids, dtype=np.int64),
+        types=np.asarray(types, dtype=np.int8),
+        point_offsets=np.cumsum(counts, dtype=np.int64),
+        points_m=points_m,
+    )
 
 
 _TYPE_TABLE: dict[tuple[int, int], int] = {}
