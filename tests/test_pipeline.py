@@ -192,8 +192,7 @@ def test_same_scenario_in_both_formats(tmp_path: Path) -> None:
 def test_same_fixture_scenarios_in_both_formats(fixtures_dir: Path, tmp_path: Path) -> None:
     scen = fixtures_dir / "synthetic_interactive_scenario.tfrecord"
     tfex = fixtures_dir / "synthetic_interactive_tf_example.tfrecord"
-    if not (scen.is_file() and tfex.is_file()):
-        pytest.skip("synthetic fixtures not generated yet (rap fixtures)")
+    assert scen.is_file() and tfex.is_file(), "committed fixtures missing: rap fixtures generate"
     summary = run_preprocess([scen, tfex], tmp_path / "out", show_progress=False)
     assert summary.exit_code == 0
     a = load_samples(tmp_path / "out" / f"{scen.name}.parquet")
