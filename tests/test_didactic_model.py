@@ -59,7 +59,8 @@ def test_kl_closed_form_matches_monte_carlo() -> None:
                          ids=["iid", "rqmc"])
 def test_samples_have_the_requested_moments(draw) -> None:
     g = torch.Generator().manual_seed(0)
-    mu, logvar = torch.tensor([[1.0, -2.0]]).expand(4000, 2), torch.tensor([[0.0, 2.0]]).expand(4000, 2)
+    mu = torch.tensor([[1.0, -2.0]]).expand(4000, 2)
+    logvar = torch.tensor([[0.0, 2.0]]).expand(4000, 2)
     z = draw(mu, logvar, 16, g).reshape(-1, 2)
     torch.testing.assert_close(z.mean(0), torch.tensor([1.0, -2.0]), atol=0.05, rtol=0)
     torch.testing.assert_close(z.std(0), torch.tensor([1.0, 2.718281828**1.0]), atol=0.05,

@@ -69,7 +69,8 @@ def test_resume_continues_exactly(tmp_path: Path, data) -> None:
         torch.testing.assert_close(a[name], b[name], rtol=0, atol=0)
     lines = (split / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(x)["epoch"] for x in lines] == [1, 2, 3]
-    ra = [json.loads(x)["val_min_fde_16"] for x in (straight / "metrics.jsonl").read_text().splitlines()]
+    straight_lines = (straight / "metrics.jsonl").read_text().splitlines()
+    ra = [json.loads(x)["val_min_fde_16"] for x in straight_lines]
     rb = [json.loads(x)["val_min_fde_16"] for x in lines]
     assert ra == rb
 

@@ -145,8 +145,8 @@ class BiaserTrainConfig:
         train_size: training scenes used by this phase (None = all): the K1 cache costs
             K1 decoder passes and cost evaluations per scene, the dominant CPU cost.
         seed: seeds initialisation, shuffling, sigma and latent noise.
-        latent_sampling: how the K2 biased latents are drawn in training: "rqmc"
-            (randomised Sobol points, unbiased with a lower variance of r_hat, which the
+        latent_sampling: how the K1 unbiased and K2 biased latents are drawn in training:
+            "rqmc" (randomised Sobol points: lower variance of r and r_hat, which the
             asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"
             (the paper).
         sigma_gate: with ``residual``, the offset is multiplied by sigma, so sigma = 0 gives

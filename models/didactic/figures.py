@@ -215,7 +215,10 @@ def plot_latent(
                       extent=(float(xs[0]), float(xs[-1]), float(ys[0]), float(ys[-1])))
     fig.colorbar(image, ax=ax, label="TTC cost of the decoded forecast")
     ax.add_patch(Ellipse((float(mu[0]), float(mu[1])), 2 * float(std[0]), 2 * float(std[1]),
-                         fill=False, color="k", lw=2, ls="--", label="inferred prior"))
+                         fill=False, color="k", lw=2.5, ls="--", zorder=5,
+                         label="inferred prior" + (" (= biased at sigma 0)"
+                                                   if biaser.residual and biaser.sigma_gate
+                                                   else "")))
     results: dict[str, Any] = {"scene": scene, "prior_mu": mu.tolist(),
                                "prior_std": std.tolist(), "biased": {}}
     # Green (sigma = 0) to purple (sigma = 1), as in the paper's figure.

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from models.cost import TTCCostConfig
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData
+from models.didactic.gaussian import sample_diag_gaussian, sample_diag_gaussian_rqmc
 from models.didactic.scene_cost import forecast_costs
 from models.risk import CVAR_MAX_EPS
 
@@ -65,6 +66,7 @@ def unbiased_sorted_costs(
     batch_size: int | None = None,
     progress: bool = True,
     desc: str = "unbiased costs",
+    rqmc: bool = False,
 ) -> Tensor:
     """Draw ``n_samples`` unbiased forecasts per scene and return their sorted TTC costs.
 
@@ -78,6 +80,8 @@ def unbiased_sorted_costs(
             the cost's intermediates in cache (measured 2x faster than 256 scenes x 512).
         progress: show a progress bar.
         desc: progress bar label.
+        rqmc: draw the latents as randomised Sobol points (lower-variance CVaR estimate)
+            instead of i.i.d. Gaussian samples.
 
     Returns:
         (N, n_samples) float32 costs, sorted ascending per scene.
@@ -91,7 +95,9 @@ def unbiased_sorted_costs(
                       file=sys.stderr, leave=False):
         sl = slice(start, start + batch_size)
         context = cvae.encode_context(data.agent_past[sl])
-        futures = cvae.sample_prior(context, n_samples, generator)
+        draw = sample_diag_gaussian_rqmc if rqmc else sample_diag_gaussian
+        futures = cvae.decode(context, draw(context.prior_mu, context.prior_logvar,
+                                            n_samples, generator))
         costs = forecast_costs(data.agent_past[sl], futures, data.robot_past[sl],
                                data.robot_future[sl], cost_config)
         out[sl] = torch.sort(costs, dim=-1).values

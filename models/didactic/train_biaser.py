@@ -95,7 +95,8 @@ class BiaserTask:
         a resumed run does not redo the most expensive step and never reuses a stale cache.
         """
         cfg = self.preset.biaser
-        key = {"k1": cfg.k1, "seed": cfg.seed, "n_train": len(self.train),
+        rqmc = cfg.latent_sampling == "rqmc"
+        key = {"k1": cfg.k1, "seed": cfg.seed, "rqmc": rqmc, "n_train": len(self.train),
                "n_val": len(self.val), "cost": self.cost_config.to_dict(),
                "cvae_checksum": float(sum(p.double().sum() for p in self.cvae.parameters())),
                "data_checksum": float(self.train.agent_past.double().sum()
@@ -108,9 +109,10 @@ class BiaserTask:
         cache_gen = torch.Generator().manual_seed(cfg.seed + CACHE_SEED_OFFSET)
         train_costs = unbiased_sorted_costs(self.cvae, self.train, cfg.k1, self.cost_config,
                                             cache_gen, progress=progress,
-                                            desc="K1 costs (train)")
+                                            desc="K1 costs (train)", rqmc=rqmc)
         val_costs = unbiased_sorted_costs(self.cvae, self.val, cfg.k1, self.cost_config,
-                                          cache_gen, progress=progress, desc="K1 costs (val)")
+                                          cache_gen, progress=progress, desc="K1 costs (val)",
+                                          rqmc=rqmc)
         if cache_file is not None:
             cache_file.parent.mkdir(parents=True, exist_ok=True)
             tmp = cache_file.with_name(f".{cache_file.name}.tmp")
