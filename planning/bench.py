@@ -19,6 +19,32 @@ from planning.predictor import Predictor
 from sim.dataset import DidacticData
 
 
+def linear_fit(x: list[int], y: list[float]) -> dict[str, float]:
+    """Least-squares line y = intercept + slope x and its R^2 (linear growth check).
+
+    Args:
+        x: sample counts.
+        y: times in ms.
+
+    Returns:
+        {"intercept_ms", "slope_ms_per_sample", "r2"} (slope 0 and R^2 1 for one point).
+    """
+    n = len(x)
+    mean_x, mean_y = sum(x) / n, sum(y) / n
+    sxx = sum((a - mean_x) ** 2 for a in x)
+    if sxx == 0:
+        return {"intercept_ms": mean_y, "slope_ms_per_sample": 0.0, "r2": 1.0}
+    slope = sum((a - mean_x) * (b - mean_y) for a, b in zip(x, y, strict=True)) / sxx
+    intercept = mean_y - slope * mean_x
+    ss_res = sum((b - intercept - slope * a) ** 2 for a, b in zip(x, y, strict=True))
+    ss_tot = sum((b - mean_y) ** 2 for b in y)
+    return {
+        "intercept_ms": intercept,
+        "slope_ms_per_sample": slope,
+        "r2": 1.0 - ss_res / ss_tot if ss_tot > 0 else 1.0,
+    }
+
+
 def benchmark_planner(
     predictor: Predictor,
     episode: DidacticData,
@@ -89,6 +115,7 @@ def benchmark_planner(
         r["ms_per_sample"] = r["median_ms"] / r["n_samples"]
     return {
         "rows": rows,
+        "linear_fit": linear_fit([r["n_samples"] for r in rows], [r["median_ms"] for r in rows]),
         "threads": threads,
         "repeats": repeats,
         "torch": torch.__version__,

@@ -101,6 +101,7 @@ def run_plan(
     biaser_dir: Path | None = None,
     name: str = "table1",
     console: Console | None = None,
+    threads: int = 1,
 ) -> list[dict[str, Any]]:
     """Evaluate rows, print the table and write CSV / JSON / Markdown + resolved config.
 
@@ -112,6 +113,7 @@ def run_plan(
         biaser_dir: trained biaser run folder (RAP rows).
         name: file stem of the outputs.
         console: rich console for the table.
+        threads: torch intra-op threads during the evaluation (restored afterwards).
 
     Returns:
         Row summaries.
@@ -122,13 +124,21 @@ def run_plan(
     if any(r.predictor is PredictorKind.RAP for r in rows) and biaser_dir is None:
         raise ValueError("rows with the rap predictor need --biaser-dir")
     factory = make_factory(learned_loader(cvae_dir, biaser_dir))
-    results = evaluate_rows(rows, config, factory, progress=True)
+    import torch
+
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        results = evaluate_rows(rows, config, factory, progress=True)
+    finally:
+        torch.set_num_threads(previous_threads)
     rows_out = summaries(results)
     resolved = {
         "eval": config.to_dict(),
         "rows": [r.to_dict() for r in rows],
         "cvae_dir": str(cvae_dir) if cvae_dir else None,
         "biaser_dir": str(biaser_dir) if biaser_dir else None,
+        "threads": threads,
     }
     title = (
         f"Ground-truth TTC cost of the optimised plan, {config.n_episodes} episodes, "
@@ -185,7 +195,12 @@ def run_bench(
             f"{r['ratio_to_first']:.2f}",
             f"{r['ms_per_sample']:.2f}",
         )
+    fit = result["linear_fit"]
     (console or Console()).print(table)
+    (console or Console()).print(
+        f"linear fit: {fit['intercept_ms']:.2f} ms + {fit['slope_ms_per_sample']:.3f} ms x "
+        f"samples (R^2 {fit['r2']:.4f})"
+    )
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")

@@ -90,6 +90,7 @@ def plan(
     ] = None,
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/didactic/plan"),
     name: Annotated[str, typer.Option(help="File stem of the outputs.")] = "table1",
+    threads: Annotated[int, typer.Option(help="Torch CPU threads (1 on a shared machine).")] = 1,
 ) -> None:
     """Run the planning evaluation (paper Table 1): CEM plans, ground-truth TTC cost, 95% CI."""
     from planning.evaluate import PlanEvalConfig
@@ -100,7 +101,7 @@ def plan(
         RowSet(rows), samples or [1, 2, 4, 8, 16, 32, 64], sigma, sweep_scale, row or []
     )
     config = PlanEvalConfig(n_episodes=episodes, seed=seed, scene=EvalScene(scene))
-    run_plan(selected, config, out, cvae_dir, biaser_dir, name)
+    run_plan(selected, config, out, cvae_dir, biaser_dir, name, threads=threads)
 
 
 @bench_app.command("planner")

@@ -9,6 +9,7 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
+from planning.bench import linear_fit
 from planning.cem import CEMConfig, CEMPlanner, PlannerKind
 from planning.dynamics import current_state, rollout
 from planning.evaluate import (
@@ -230,3 +231,10 @@ def test_cli_bench_and_plots(tmp_path: Path) -> None:
         res = CliRunner().invoke(app, ["plot", *args, "--out", str(out)])
         assert res.exit_code == 0, res.output
         assert out.stat().st_size > 0
+
+
+def test_linear_fit_known_answer() -> None:
+    fit = linear_fit([1, 4, 16, 64], [5.0 + 2.0 * n for n in (1, 4, 16, 64)])
+    assert fit["intercept_ms"] == pytest.approx(5.0)
+    assert fit["slope_ms_per_sample"] == pytest.approx(2.0)
+    assert fit["r2"] == pytest.approx(1.0)
