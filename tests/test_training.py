@@ -109,7 +109,7 @@ def test_biaser_training_moves_the_risk_error_toward_zero(tmp_path: Path) -> Non
     preset = dataclasses.replace(
         base, data=DataConfig(),
         cvae=CVAETrainConfig(epochs=6, batch_size=100, lr=3e-3),
-        biaser=BiaserTrainConfig(epochs=5, batch_size=100, lr=1e-2, k1=128, k2=16,
+        biaser=BiaserTrainConfig(epochs=6, batch_size=100, lr=5e-3, k1=128, k2=16,
                                  val_sigmas=(0.95,), ratio_growth=1.5),
     )
     train_cvae(preset, tmp_path / "cvae", progress=False, data=pair)
