@@ -74,20 +74,36 @@ def select_rows(
     return rows
 
 
+def checkpoint_fingerprint(run_dir: Path | None) -> dict[str, Any] | None:
+    """sha256 (12 hex) and modification time of every `*.pt` of a run folder.
+
+    Saved with the results so that a table can be traced to the exact checkpoints (a run
+    folder may be retrained in place).
+    """
+    if run_dir is None:
+        return None
+    import datetime
+    import hashlib
+
+    out: dict[str, Any] = {"dir": str(run_dir)}
+    for path in sorted(Path(run_dir).glob("*.pt")):
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:12]
+        mtime = datetime.datetime.fromtimestamp(path.stat().st_mtime, datetime.timezone.utc)
+        out[path.name] = {"sha256": digest, "mtime_utc": mtime.isoformat(timespec="seconds")}
+    return out
+
+
 def learned_loader(
     cvae_dir: Path | None, biaser_dir: Path | None
 ) -> Callable[[int], Predictor] | None:
-    """Loader of the trained predictor (loaded once, re-seeded per row), or None."""
+    """Loader of the trained predictor (read now, once; re-seeded per row), or None."""
     if cvae_dir is None:
         return None
-    loaded: list[Any] = []
+    from models.didactic.predictor import CVAEPredictor
+
+    base = CVAEPredictor.from_checkpoints(cvae_dir, biaser_dir)
 
     def build(seed: int) -> Predictor:
-        from models.didactic.predictor import CVAEPredictor
-
-        if not loaded:
-            loaded.append(CVAEPredictor.from_checkpoints(cvae_dir, biaser_dir, seed=seed))
-        base = loaded[0]
         return CVAEPredictor(base.cvae, base.biaser, seed=seed)
 
     return build
@@ -123,6 +139,9 @@ def run_plan(
         raise ValueError("rows with cvae / rap predictors need --cvae-dir (and --biaser-dir)")
     if any(r.predictor is PredictorKind.RAP for r in rows) and biaser_dir is None:
         raise ValueError("rows with the rap predictor need --biaser-dir")
+    # Fingerprint before loading: the files the predictor reads are the ones recorded.
+    fingerprint_cvae = checkpoint_fingerprint(cvae_dir)
+    fingerprint_biaser = checkpoint_fingerprint(biaser_dir)
     factory = make_factory(learned_loader(cvae_dir, biaser_dir))
     import torch
 
@@ -136,8 +155,8 @@ def run_plan(
     resolved = {
         "eval": config.to_dict(),
         "rows": [r.to_dict() for r in rows],
-        "cvae_dir": str(cvae_dir) if cvae_dir else None,
-        "biaser_dir": str(biaser_dir) if biaser_dir else None,
+        "cvae_checkpoints": fingerprint_cvae,
+        "biaser_checkpoints": fingerprint_biaser,
         "threads": threads,
     }
     title = (
