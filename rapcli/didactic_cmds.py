@@ -158,7 +158,11 @@ def didactic_cmd(
     preset: PresetOpt = "didactic-tiny",
     progress: ProgressOpt = True,
 ) -> None:
-    """Run the whole didactic pipeline: data, CVAE, biaser, Table 3 (timed per step)."""
+    """Run the whole didactic pipeline: data, CVAE, biaser, Table 3 (timed per step).
+
+    Re-running into the same OUT resumes/keeps the finished training phases (same config
+    required), so the command can be repeated.
+    """
     from models.didactic.pipeline import run_pipeline
     from models.training.checkpoint import CheckpointError
 

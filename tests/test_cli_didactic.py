@@ -83,3 +83,18 @@ def test_bad_arguments_are_refused(tmp_path: Path, bad: list[str]) -> None:
             str(tmp_path / "o"), *bad]
     result = runner.invoke(app, args)
     assert result.exit_code != 0
+
+
+def test_didactic_pipeline_command_can_be_repeated(tmp_path: Path) -> None:
+    preset, out = _tiny_preset(tmp_path), tmp_path / "run"
+    first = runner.invoke(app, ["didactic", "--preset", preset, "--out", str(out),
+                                "--no-progress"])
+    assert first.exit_code == 0, first.output
+    assert sorted(p.name for p in out.iterdir()) == ["biaser", "cvae", "eval", "timings.json"]
+    timings = json.loads((out / "timings.json").read_text())
+    assert {"data_s", "cvae_s", "biaser_s", "eval_s"} <= set(timings)
+    before = (out / "biaser" / "best.pt").read_bytes()
+    second = runner.invoke(app, ["didactic", "--preset", preset, "--out", str(out),
+                                 "--no-progress"])
+    assert second.exit_code == 0, second.output
+    assert (out / "biaser" / "best.pt").read_bytes() == before  # finished phases are kept

@@ -12,6 +12,7 @@ from models.didactic.data import load_splits
 from models.didactic.table3 import Table3Row, run_table3
 from models.didactic.train_biaser import train_biaser
 from models.didactic.train_cvae import train_cvae
+from models.training.checkpoint import LAST_NAME
 from models.training.config_io import write_json_atomic
 
 TIMINGS_NAME = "timings.json"
@@ -23,7 +24,9 @@ def run_pipeline(
     """Generate/load data, train the CVAE (out/cvae), the biaser (out/biaser), run Table 3.
 
     Writes ``out/timings.json`` (seconds per step) after every step, so a killed run still
-    says how far it got.
+    says how far it got. Re-running into the same folder resumes each training phase from
+    its ``last.pt`` (a finished phase is kept as it is; a changed config is refused with the
+    field named), so the command is safe to repeat.
 
     Returns:
         The Table 3 rows and the timings.
@@ -40,13 +43,16 @@ def run_pipeline(
     data = load_splits(preset.data)
     step("data", start)
     start = time.perf_counter()
-    train_cvae(preset, out_dir / "cvae", progress=progress, data=data)
+    cvae_dir, biaser_dir = out_dir / "cvae", out_dir / "biaser"
+    train_cvae(preset, cvae_dir, resume=(cvae_dir / LAST_NAME).is_file(), progress=progress,
+               data=data)
     step("cvae", start)
     start = time.perf_counter()
-    train_biaser(preset, out_dir / "cvae", out_dir / "biaser", progress=progress, data=data)
+    train_biaser(preset, cvae_dir, biaser_dir, resume=(biaser_dir / LAST_NAME).is_file(),
+                 progress=progress, data=data)
     step("biaser", start)
     start = time.perf_counter()
-    rows, _ = run_table3(preset, out_dir / "cvae", out_dir / "biaser", out_dir / "eval",
+    rows, _ = run_table3(preset, cvae_dir, biaser_dir, out_dir / "eval",
                          progress=progress, data=data[1])
     step("eval", start)
     return rows, timings
