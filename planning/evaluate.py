@@ -245,12 +245,14 @@ class RowResult:
         ttc_cost: (E,) ground-truth TTC cost of each episode's optimised plan.
         tracking: (E,) tracking cost of each plan.
         wall_s: wall time of the row (solves and predictor calls).
+        scene: the evaluation scene (the paper's values are those of "safer fast").
     """
 
     row: EvalRow
     ttc_cost: Tensor
     tracking: Tensor
     wall_s: float
+    scene: EvalScene = EvalScene.SAFER_FAST
 
     @staticmethod
     def _mean_ci(x: Tensor) -> tuple[float, float]:
@@ -271,9 +273,10 @@ class RowResult:
         """Row, statistics, wall time and the paper's value where it has one."""
         ttc, ttc_ci = self.ttc_mean_ci
         trk, trk_ci = self.tracking_mean_ci
-        paper = TABLE1_PAPER.get(self.row)
+        paper = TABLE1_PAPER.get(self.row) if self.scene is EvalScene.SAFER_FAST else None
         return {
             **self.row.to_dict(),
+            "scene": self.scene.value,
             "n_episodes": int(self.ttc_cost.numel()),
             "ttc_cost": ttc,
             "ttc_cost_ci95": ttc_ci,
@@ -355,7 +358,7 @@ def evaluate_row(
         if on_chunk is not None:
             on_chunk(len(batch))
     wall = time.perf_counter() - start
-    return RowResult(row, torch.cat(ttc_parts), torch.cat(track_parts), wall)
+    return RowResult(row, torch.cat(ttc_parts), torch.cat(track_parts), wall, config.scene)
 
 
 def evaluate_rows(
