@@ -36,6 +36,7 @@ class PlannerKind(str, Enum):
 
     RISK_NEUTRAL = "risk-neutral"
     RISK_SENSITIVE = "risk-sensitive"
+    REFERENCE = "reference"  # no optimisation: follow y_ref (evaluation baseline only)
 
 
 @dataclass
@@ -211,6 +212,8 @@ class CEMPlanner:
         """
         cfg = self.config
         kind = PlannerKind(kind)
+        if kind is PlannerKind.REFERENCE:
+            raise ValueError("kind: the reference plan is not optimised; evaluate y_ref directly")
         b, steps = reference_m.shape[0], reference_m.shape[1]
         pos0, vel0 = current_state(robot_past_m, cfg.dt_s)
         mean = torch.zeros(b, steps, 2, dtype=reference_m.dtype)

@@ -313,33 +313,22 @@ def evaluate_row(
     chunk = max(1, config.chunk_elements // per_episode)
     planner = CEMPlanner(cem)
     generator = torch.Generator().manual_seed(config.seed)
-    learned: Predictor | None = None
+    learned_box: list[Predictor] = []
     ttc_parts, track_parts = [], []
     start = time.perf_counter()
     for first in range(0, len(episodes), chunk):
         batch = episodes.subset(slice(first, first + chunk))
-        if row.predictor in (PredictorKind.CVAE, PredictorKind.RAP):
-            # One learned predictor per row (its generator runs on across batches).
-            if learned is None:
-                learned = factory(row.predictor, batch, sim_cfg, config.seed)
-            predictor = learned
+        if row.planner is PlannerKind.REFERENCE:
+            # Baseline: the robot follows its reference; no predictor, no optimisation.
+            positions = batch.robot_future
         else:
-            predictor = factory(row.predictor, batch, sim_cfg, config.seed + first)
-        plan = planner.solve(
-            predictor,
-            batch.agent_past,
-            batch.robot_past,
-            batch.robot_future,
-            row.n_samples,
-            row.planner,
-            row.planner_sigma,
-            row.predictor_sigma,
-            generator,
-        )
+            positions = _plan(
+                row, batch, sim_cfg, config, factory, planner, generator, first, learned_box
+            )
         ttc_parts.append(
             scene_ttc_cost(
                 batch.robot_past,
-                plan.positions_m,
+                positions,
                 batch.agent_past,
                 batch.agent_future,
                 sim_cfg.dt_s,
@@ -348,7 +337,7 @@ def evaluate_row(
         )
         track_parts.append(
             tracking_cost(
-                plan.positions_m,
+                positions,
                 batch.robot_future,
                 cem.tracking_weight_longitudinal,
                 cem.tracking_weight_lateral,
@@ -359,6 +348,40 @@ def evaluate_row(
             on_chunk(len(batch))
     wall = time.perf_counter() - start
     return RowResult(row, torch.cat(ttc_parts), torch.cat(track_parts), wall, config.scene)
+
+
+def _plan(
+    row: EvalRow,
+    batch: DidacticData,
+    sim_cfg: SimConfig,
+    config: PlanEvalConfig,
+    factory: PredictorFactory,
+    planner: CEMPlanner,
+    generator: torch.Generator,
+    first: int,
+    learned_box: list[Predictor],
+) -> Tensor:
+    """Optimised positions (B, T, 2) of one batch of episodes."""
+    predictor: Predictor
+    if row.predictor in (PredictorKind.CVAE, PredictorKind.RAP):
+        # One learned predictor per row (its generator runs on across batches).
+        if not learned_box:
+            learned_box.append(factory(row.predictor, batch, sim_cfg, config.seed))
+        predictor = learned_box[0]
+    else:
+        predictor = factory(row.predictor, batch, sim_cfg, config.seed + first)
+    plan = planner.solve(
+        predictor,
+        batch.agent_past,
+        batch.robot_past,
+        batch.robot_future,
+        row.n_samples,
+        row.planner,
+        row.planner_sigma,
+        row.predictor_sigma,
+        generator,
+    )
+    return plan.positions_m
 
 
 def evaluate_rows(

@@ -39,11 +39,12 @@ def display_rows(summaries: list[dict[str, Any]]) -> list[list[str]]:
             if s.get("paper_ttc_cost") is not None
             else "-"
         )
+        baseline = s["planner"] == "reference"
         rows.append(
             [
-                _PREDICTOR_NAMES.get(s["predictor"], s["predictor"]),
-                str(s["n_samples"]),
-                f"{s['planner']} CEM",
+                "-" if baseline else _PREDICTOR_NAMES.get(s["predictor"], s["predictor"]),
+                "-" if baseline else str(s["n_samples"]),
+                "none (robot follows y_ref)" if baseline else f"{s['planner']} CEM",
                 "-" if s["sigma"] is None else f"{s['sigma']:g}",
                 _pedestrian(s["speed_scale"]),
                 f"{s['ttc_cost']:.3f} +- {s['ttc_cost_ci95']:.3f}",

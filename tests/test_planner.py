@@ -238,3 +238,15 @@ def test_linear_fit_known_answer() -> None:
     assert fit["intercept_ms"] == pytest.approx(5.0)
     assert fit["slope_ms_per_sample"] == pytest.approx(2.0)
     assert fit["r2"] == pytest.approx(1.0)
+
+
+def test_reference_row_is_the_unplanned_baseline() -> None:
+    config = PlanEvalConfig(n_episodes=8, seed=2)
+    row = EvalRow.parse("oracle,1,reference,-,0.75")
+    result = evaluate_row(row, config, make_factory())
+    assert float(result.tracking.abs().max()) == 0.0
+    from sim.kinematics import scene_ttc_cost
+
+    ep = scene_episodes(config.scene, 8, config.seed, config.sim.shifted(0.75))
+    expected = scene_ttc_cost(ep.robot_past, ep.robot_future, ep.agent_past, ep.agent_future, 0.1)
+    torch.testing.assert_close(result.ttc_cost, expected)
