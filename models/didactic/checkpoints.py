@@ -41,7 +41,10 @@ def load_cvae(
         raise CheckpointError(f"{path}: not a CVAE checkpoint (phase {config.get('phase')!r})")
     model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
     if expect_model is not None:
-        check_config(path, {"model": config["model"]}, {"model": to_jsonable(expect_model)})
+        # the saved fields with today's defaults filled in: a checkpoint written before a
+        # model field existed equals a config that leaves that field at its default
+        check_config(path, {"model": to_jsonable(model_cfg)},
+                     {"model": to_jsonable(expect_model)})
     cvae = DidacticCVAE(model_cfg)
     cvae.load_state_dict(payload["modules"]["cvae"])
     cvae.eval()
@@ -60,7 +63,10 @@ def load_biaser(
         raise CheckpointError(f"{path}: not a biaser checkpoint (phase {config.get('phase')!r})")
     model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
     if expect_model is not None:
-        check_config(path, {"model": config["model"]}, {"model": to_jsonable(expect_model)})
+        # the saved fields with today's defaults filled in: a checkpoint written before a
+        # model field existed equals a config that leaves that field at its default
+        check_config(path, {"model": to_jsonable(model_cfg)},
+                     {"model": to_jsonable(expect_model)})
     biaser = BiasedEncoder(model_cfg, residual=bool(config["biaser"].get("residual", True)),
                            sigma_gate=bool(config["biaser"].get("sigma_gate", False)))
     biaser.load_state_dict(payload["modules"]["biaser"])

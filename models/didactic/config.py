@@ -43,6 +43,13 @@ class ModelConfig:
         robot_scale_m: robot positions, relative to the pedestrian's current position, are
             divided by this before entering the biased encoder.
         min_logvar, max_logvar: clamp of every predicted log-variance (numerical safety).
+        past_encoding: what the networks see of the past (same size, 2 x past_steps):
+            "positions" (default): the positions relative to the current one, / agent_scale_m
+            (the last of them is always 0); "displacements": the past_steps - 1 step
+            displacements and their mean, / step_scale_m, i.e. the walking velocity (which
+            carries the pedestrian's pace) at a scale near 1.
+        step_scale_m: divides the displacements of ``past_encoding`` "displacements" (0.2 m =
+            one fast step of 2 m/s at 10 Hz).
     """
 
     hidden_dim: int = 64
@@ -54,8 +61,21 @@ class ModelConfig:
     robot_scale_m: float = 20.0
     min_logvar: float = -12.0
     max_logvar: float = 6.0
+    past_encoding: str = "positions"
+    step_scale_m: float = 0.2
 
     def __post_init__(self) -> None:
+        if self.past_encoding not in ("positions", "displacements"):
+            raise ValueError(
+                "model.past_encoding must be 'positions' or 'displacements', "
+                f"got {self.past_encoding!r}"
+            )
+        _positive("model.step_scale_m", self.step_scale_m)
+        if self.past_encoding == "displacements" and self.past_steps < 2:
+            raise ValueError(
+                f"model.past_steps must be >= 2 for past_encoding 'displacements', "
+                f"got {self.past_steps!r}"
+            )
         for name in ("hidden_dim", "hidden_layers", "latent_dim", "past_steps", "future_steps"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -103,6 +123,9 @@ class CVAETrainConfig:
             (reference 0.1 nat), which keeps the latent in use.
         seed: seeds initialisation, shuffling and latent noise.
         val_samples: samples per scene for the validation minFDE.
+        lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
+            (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
+        lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
     """
 
     epochs: int = 100
@@ -112,8 +135,16 @@ class CVAETrainConfig:
     free_bits: float = 0.1
     seed: int = 0
     val_samples: int = 16
+    lr_schedule: str = "constant"
+    lr_min_factor: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(
+                f"cvae.lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
+            )
+        if not 0.0 <= self.lr_min_factor <= 1.0:
+            raise ValueError(f"cvae.lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}")
         for name in ("epochs", "batch_size", "val_samples"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:

@@ -59,6 +59,23 @@ class DidacticCVAE(nn.Module):
         """(B, T, 2) pedestrian positions -> (B, 2T) normalised features in the agent frame."""
         return ((traj_m - origin_m.unsqueeze(1)) / self.config.agent_scale_m).flatten(1)
 
+    def past_encoding(self, agent_past_m: Tensor) -> Tensor:
+        """(B, P, 2) observed past -> (B, 2P) network input (``ModelConfig.past_encoding``).
+
+        "positions": positions relative to the current one, / agent_scale_m. "displacements":
+        the P - 1 step displacements, then their mean, / step_scale_m. Both are invariant to
+        translating the past.
+        """
+        mode = self.config.past_encoding
+        if mode == "positions":
+            return self.agent_features(agent_past_m, agent_past_m[:, -1])
+        elif mode == "displacements":
+            steps = agent_past_m[:, 1:] - agent_past_m[:, :-1]  # (B, P-1, 2)
+            mean = steps.mean(dim=1, keepdim=True)  # (B, 1, 2)
+            return (torch.cat([steps, mean], dim=1) / self.config.step_scale_m).flatten(1)
+        else:
+            raise ValueError(f"unknown past_encoding {mode!r}")
+
     # -- encoders -------------------------------------------------------------------------
     def encode_context(self, agent_past_m: Tensor) -> Context:
         """Encode the observed past once per scene.
@@ -67,7 +84,7 @@ class DidacticCVAE(nn.Module):
             agent_past_m: (B, past_steps, 2) pedestrian past, world frame, metres.
         """
         origin = agent_past_m[:, -1]
-        features = self.agent_features(agent_past_m, origin)
+        features = self.past_encoding(agent_past_m)
         mu, logvar = self.prior_encoder(features)
         return Context(origin, features, mu, logvar)
 

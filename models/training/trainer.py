@@ -51,6 +51,27 @@ class Selection(str, Enum):
             raise ValueError(f"unknown selection {self!r}")
 
 
+class LRSchedule(str, Enum):
+    """Learning-rate schedule applied by :class:`Trainer` on top of the optimiser's lr."""
+
+    CONSTANT = "constant"
+    COSINE = "cosine"
+
+    def factor(self, progress: float, min_factor: float) -> float:
+        """Multiplier of the base lr at ``progress`` in [0, 1] of the whole run.
+
+        Args:
+            progress: optimiser steps done / total steps of the run.
+            min_factor: the cosine's final multiplier (ignored by ``constant``).
+        """
+        if self is LRSchedule.CONSTANT:
+            return 1.0
+        elif self is LRSchedule.COSINE:
+            return min_factor + (1.0 - min_factor) * 0.5 * (1.0 + math.cos(math.pi * progress))
+        else:  # pragma: no cover - exhaustive
+            raise ValueError(f"unknown lr schedule {self!r}")
+
+
 class TrainTask(Protocol):
     """What a model provides to :class:`Trainer`."""
 
@@ -93,6 +114,12 @@ class TrainerConfig:
         resumable_fields: dotted config fields allowed to differ on resume.
         progress: show a tqdm bar per epoch.
         grad_clip_norm: clip the gradient norm (None = no clipping).
+        lr_schedule: "constant" (the optimiser's lr throughout) or "cosine": per optimiser
+            step, lr = base * (f + (1 - f) (1 + cos(pi p)) / 2) with p = steps done / (epochs x
+            batches per epoch) and f = ``lr_min_factor``. The lr is a function of the step
+            number only, so a resumed run continues the same schedule; extending a run
+            (more ``epochs``) stretches what is left of it.
+        lr_min_factor: final lr of the cosine as a fraction of the base lr, in [0, 1].
     """
 
     out_dir: Path
@@ -103,10 +130,16 @@ class TrainerConfig:
     resumable_fields: tuple[str, ...] = ()
     progress: bool = True
     grad_clip_norm: float | None = None
+    lr_schedule: LRSchedule = LRSchedule.CONSTANT
+    lr_min_factor: float = 0.0
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
             raise ValueError(f"epochs must be >= 1, got {self.epochs!r}")
+        if not isinstance(self.lr_schedule, LRSchedule):
+            raise ValueError(f"lr_schedule must be an LRSchedule, got {self.lr_schedule!r}")
+        if not 0.0 <= self.lr_min_factor <= 1.0:
+            raise ValueError(f"lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}")
 
 
 @dataclass
@@ -144,6 +177,7 @@ class Trainer:
         self.generator = generator
         self.log = log or (lambda msg: print(msg, file=sys.stderr, flush=True))
         self.optimizer = task.make_optimizer()
+        self.base_lrs = [float(group["lr"]) for group in self.optimizer.param_groups]
         self.metrics = MetricsLog(config.out_dir)
         self.start_epoch = 0
         self.best_value = math.inf
@@ -236,7 +270,14 @@ class Trainer:
             leave=False,
             file=sys.stderr,
         )
-        for batch in bar:
+        total_steps = self.config.epochs * max(self.task.num_batches(), 1)
+        for step, batch in enumerate(bar):
+            if self.config.lr_schedule is not LRSchedule.CONSTANT:
+                done = (epoch - 1) * self.task.num_batches() + step
+                factor = self.config.lr_schedule.factor(min(done / total_steps, 1.0),
+                                                        self.config.lr_min_factor)
+                for group, base in zip(self.optimizer.param_groups, self.base_lrs, strict=True):
+                    group["lr"] = base * factor
             loss, metrics = self.task.train_step(batch, epoch, self.generator)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
