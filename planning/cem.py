@@ -55,6 +55,9 @@ class CEMConfig:
         risk_measure: risk measure of the risk-sensitive planner.
         dt_s: step duration.
         ttc: TTC cost parameters.
+        resample_predictions: draw new predictions at every iteration, conditioned on the
+            current mean plan (the reference's `resample_prediction` option; default off, the
+            paper draws them once per solve).
     """
 
     num_control_samples: int = 100
@@ -67,6 +70,7 @@ class CEMConfig:
     risk_measure: RiskMeasure = RiskMeasure.CVAR
     dt_s: float = 0.1
     ttc: TTCCostConfig = field(default_factory=TTCCostConfig)
+    resample_predictions: bool = False
 
     def __post_init__(self) -> None:
         self.risk_measure = RiskMeasure(self.risk_measure)
@@ -182,6 +186,26 @@ class CEMPlanner:
         )
         return risk + track
 
+    def _predict(
+        self,
+        predictor: Predictor,
+        agent_past_m: Tensor,
+        robot_past_m: Tensor,
+        pos0: Tensor,
+        vel0: Tensor,
+        mean: Tensor,
+        n_samples: int,
+        predictor_sigma: float | None,
+    ) -> tuple[Tensor, Tensor]:
+        """Prediction samples (B, N, T, 2) for the mean plan, and their velocities."""
+        plan, _ = rollout(pos0, vel0, mean, self.config.dt_s)
+        with torch.no_grad():
+            predictions = predictor.sample(
+                agent_past_m, robot_past_m, plan, n_samples, predictor_sigma
+            ).to(mean.dtype)
+        agent_vel = future_velocity(agent_past_m.unsqueeze(1), predictions, self.config.dt_s)
+        return predictions, agent_vel
+
     def solve(
         self,
         predictor: Predictor,
@@ -218,15 +242,24 @@ class CEMPlanner:
         pos0, vel0 = current_state(robot_past_m, cfg.dt_s)
         mean = torch.zeros(b, steps, 2, dtype=reference_m.dtype)
         std = torch.tensor(cfg.accel_std_init_mps2, dtype=reference_m.dtype).expand(b, steps, 2)
-        # Predictions drawn once, conditioned on the initial plan (zero acceleration).
-        initial_plan, _ = rollout(pos0, vel0, mean, cfg.dt_s)
-        with torch.no_grad():
-            predictions = predictor.sample(
-                agent_past_m, robot_past_m, initial_plan, n_samples, predictor_sigma
-            ).to(reference_m.dtype)
-        agent_vel = future_velocity(agent_past_m.unsqueeze(1), predictions, cfg.dt_s)
+        # Predictions drawn once, conditioned on the initial plan (zero acceleration), unless
+        # resample_predictions redraws them for the current mean plan at every iteration.
+        predictions, agent_vel = self._predict(
+            predictor, agent_past_m, robot_past_m, pos0, vel0, mean, n_samples, predictor_sigma
+        )
         batch_idx = torch.arange(b).unsqueeze(-1)
-        for _ in range(cfg.num_iterations):
+        for iteration in range(cfg.num_iterations):
+            if cfg.resample_predictions and iteration > 0:
+                predictions, agent_vel = self._predict(
+                    predictor,
+                    agent_past_m,
+                    robot_past_m,
+                    pos0,
+                    vel0,
+                    mean,
+                    n_samples,
+                    predictor_sigma,
+                )
             noise = torch.randn(
                 b, cfg.num_control_samples, steps, 2, generator=generator, dtype=mean.dtype
             )

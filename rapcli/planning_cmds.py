@@ -91,8 +91,13 @@ def plan(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("runs/didactic/plan"),
     name: Annotated[str, typer.Option(help="File stem of the outputs.")] = "table1",
     threads: Annotated[int, typer.Option(help="Torch CPU threads (1 on a shared machine).")] = 1,
+    resample_predictions: Annotated[
+        bool,
+        typer.Option(help="Redraw predictions every CEM iteration for the current mean plan."),
+    ] = False,
 ) -> None:
     """Run the planning evaluation (paper Table 1): CEM plans, ground-truth TTC cost, 95% CI."""
+    from planning.cem import CEMConfig
     from planning.evaluate import PlanEvalConfig
     from planning.pipeline import RowSet, run_plan, select_rows
     from sim.scenes import EvalScene
@@ -100,7 +105,12 @@ def plan(
     selected = select_rows(
         RowSet(rows), samples or [1, 2, 4, 8, 16, 32, 64], sigma, sweep_scale, row or []
     )
-    config = PlanEvalConfig(n_episodes=episodes, seed=seed, scene=EvalScene(scene))
+    config = PlanEvalConfig(
+        n_episodes=episodes,
+        seed=seed,
+        scene=EvalScene(scene),
+        cem=CEMConfig(resample_predictions=resample_predictions),
+    )
     run_plan(selected, config, out, cvae_dir, biaser_dir, name, threads=threads)
 
 

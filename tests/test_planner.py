@@ -250,3 +250,31 @@ def test_reference_row_is_the_unplanned_baseline() -> None:
     ep = scene_episodes(config.scene, 8, config.seed, config.sim.shifted(0.75))
     expected = scene_ttc_cost(ep.robot_past, ep.robot_future, ep.agent_past, ep.agent_future, 0.1)
     torch.testing.assert_close(result.ttc_cost, expected)
+
+
+class _CountingOracle:
+    def __init__(self, inner: OraclePredictor) -> None:
+        self.inner = inner
+        self.plans: list[torch.Tensor] = []
+
+    def sample(
+        self,
+        agent_past: torch.Tensor,
+        robot_past: torch.Tensor,
+        robot_plan: torch.Tensor,
+        n_samples: int,
+        sigma: float | None,
+    ) -> torch.Tensor:
+        self.plans.append(robot_plan.clone())
+        return self.inner.sample(agent_past, robot_past, robot_plan, n_samples, sigma)
+
+
+@pytest.mark.parametrize("resample", [False, True], ids=["once", "every-iteration"])
+def test_predictions_drawn_once_or_every_iteration(resample: bool) -> None:
+    ep = _episodes_of_type(False, 2, QUIET)
+    counting = _CountingOracle(OraclePredictor.for_episodes(ep, QUIET, seed=0))
+    planner = CEMPlanner(CEMConfig(num_iterations=4, resample_predictions=resample))
+    planner.solve(counting, ep.agent_past, ep.robot_past, ep.robot_future, 2)
+    assert len(counting.plans) == (4 if resample else 1)
+    # The first draw is conditioned on the zero-acceleration plan: constant speed, 14 m/s.
+    torch.testing.assert_close(counting.plans[0], ep.robot_future)
