@@ -1,5 +1,7 @@
-"""In-memory scenario decoded from either WOMD format: the one interface between the
-record decoders (`preprocess.womd_*`) and the sample builder (`preprocess.samples`).
+"""In-memory scenario decoded from either WOMD format.
+
+The one interface between the record decoders (`preprocess.womd_*`) and the sample builder
+(`preprocess.samples`).
 
 Everything is in world coordinates, as stored in the records. Arrays are numpy; the
 decoders fill them, nothing downstream knows which format a scenario came from.

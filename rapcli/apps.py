@@ -16,11 +16,18 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_show_locals=False,
 )
-train_app = typer.Typer(help="Train the CVAE forecaster, then the risk-biased encoder.", no_args_is_help=True)
-plot_app = typer.Typer(help="Figures (PNG): scenes, risk curves, latent space, cost maps.", no_args_is_help=True)
-bench_app = typer.Typer(help="Benchmarks that print a figure beside a baseline from the same run.", no_args_is_help=True)
-fixtures_app = typer.Typer(help="Tiny seeded synthetic WOMD records used by tests and the demo.", no_args_is_help=True)
-sim_app = typer.Typer(help="Didactic road-crossing simulator: seeded datasets, evaluation scenes.", no_args_is_help=True)
+
+
+def _group(help_text: str) -> typer.Typer:
+    """A command group that prints its help when called without a subcommand."""
+    return typer.Typer(help=help_text, no_args_is_help=True)
+
+
+train_app = _group("Train the CVAE forecaster, then the risk-biased encoder.")
+plot_app = _group("Figures (PNG): scenes, risk curves, latent space, cost maps.")
+bench_app = _group("Benchmarks that print a figure beside a baseline from the same run.")
+fixtures_app = _group("Tiny seeded synthetic WOMD records used by tests and the demo.")
+sim_app = _group("Didactic road-crossing simulator: seeded datasets, evaluation scenes.")
 
 app.add_typer(train_app, name="train")
 app.add_typer(plot_app, name="plot")
