@@ -19,7 +19,7 @@ app = typer.Typer(
 
 
 def _group(help_text: str) -> typer.Typer:
-    """A command group that prints its help when called without a subcommand."""
+    """Make a command group that prints its help when called without a subcommand."""
     return typer.Typer(help=help_text, no_args_is_help=True)
 
 
