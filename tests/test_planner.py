@@ -278,3 +278,20 @@ def test_predictions_drawn_once_or_every_iteration(resample: bool) -> None:
     assert len(counting.plans) == (4 if resample else 1)
     # The first draw is conditioned on the zero-acceleration plan: constant speed, 14 m/s.
     torch.testing.assert_close(counting.plans[0], ep.robot_future)
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--help"], ["plan", "sim"]),
+        (["sim", "--help"], ["generate"]),
+        (["bench", "--help"], ["planner"]),
+        (["plot", "--help"], ["planner-cost", "planner-time", "ttc-map"]),
+    ],
+    ids=["root", "sim", "bench", "plot"],
+)
+def test_planning_commands_are_registered(args: list[str], expected: list[str]) -> None:
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for name in expected:
+        assert name in result.output
