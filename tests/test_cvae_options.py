@@ -139,3 +139,13 @@ def test_checkpoint_without_the_new_model_fields_still_loads(tmp_path: Path, dat
     assert cvae.config.past_encoding == "positions"
     with pytest.raises(ConfigMismatchError, match="model.past_encoding"):
         load_cvae(tmp_path, expect_model=_preset(1, encoding="displacements").model)
+
+
+def test_didactic_preset_cvae_is_the_one_the_fde_study_chose() -> None:
+    # batch 512 for 25 epochs left the CVAE under-trained (FDE(1) 1.29, minFDE(16) 0.48 on
+    # the validation set); batch 128 (4x the steps) gave 1.15 / 0.41. Positions as input,
+    # constant lr: the displacement encoding and the cosine decay did not help clearly.
+    preset = load_preset("didactic")
+    assert (preset.cvae.batch_size, preset.cvae.epochs, preset.cvae.lr) == (128, 25, 1e-3)
+    assert (preset.cvae.lr_schedule, preset.model.past_encoding) == ("constant", "positions")
+    assert (preset.cvae.kl_weight, preset.cvae.free_bits) == (0.3, 0.1)
