@@ -149,3 +149,46 @@ def test_didactic_preset_cvae_is_the_one_the_fde_study_chose() -> None:
     assert (preset.cvae.batch_size, preset.cvae.epochs, preset.cvae.lr) == (128, 25, 1e-3)
     assert (preset.cvae.lr_schedule, preset.model.past_encoding) == ("constant", "positions")
     assert (preset.cvae.kl_weight, preset.cvae.free_bits) == (0.3, 0.1)
+
+
+def test_biaser_cosine_lr_of_the_last_step(tmp_path: Path, data) -> None:
+    from models.didactic.config import BiaserTrainConfig
+    from models.didactic.train_biaser import train_biaser
+
+    preset = _preset(1)
+    train_cvae(preset, tmp_path / "cvae", progress=False, data=data)
+    preset = dataclasses.replace(preset, biaser=dataclasses.replace(
+        preset.biaser, epochs=1, batch_size=100, k1=32, k2=4, lr=0.004, train_size=None,
+        val_size=None, lr_schedule="cosine", lr_min_factor=0.1))
+    train_biaser(preset, tmp_path / "cvae", tmp_path / "biaser", progress=False, data=data)
+    # 300 scenes / batch 100 = 3 steps; the last ran at progress 2/3: 0.1 + 0.9 * 0.25
+    lr = load_checkpoint(tmp_path / "biaser" / "last.pt")["optimizer"]["param_groups"][0]["lr"]
+    assert lr == pytest.approx(0.004 * 0.325)
+    with pytest.raises(ValueError, match="biaser.lr_schedule"):
+        BiaserTrainConfig(lr_schedule="step")
+    with pytest.raises(ValueError, match="biaser.lr_min_factor"):
+        BiaserTrainConfig(lr_min_factor=2.0)
+
+
+def test_biaser_selection_by_the_largest_mean_risk_error(tmp_path: Path, data) -> None:
+    import json
+
+    from models.didactic.config import BiaserTrainConfig
+    from models.didactic.train_biaser import train_biaser
+
+    preset = _preset(1)
+    train_cvae(preset, tmp_path / "cvae", progress=False, data=data)
+    preset = dataclasses.replace(preset, biaser=dataclasses.replace(
+        preset.biaser, epochs=3, batch_size=100, k1=32, k2=4, train_size=None, val_size=None,
+        val_sigmas=(0.0, 0.8), selection="max_abs_mean_error"))
+    result = train_biaser(preset, tmp_path / "cvae", tmp_path / "biaser", progress=False,
+                          data=data)
+    rows = [json.loads(line)
+            for line in (tmp_path / "biaser" / "metrics.jsonl").read_text().splitlines()]
+    worst = [max(abs(r["val_risk_error_0"]), abs(r["val_risk_error_0.8"])) for r in rows]
+    for row, value in zip(rows, worst, strict=True):
+        assert row["val_risk_max_abs_mean_error"] == pytest.approx(value)
+    assert result.best_epoch == 1 + worst.index(min(worst))
+    assert load_checkpoint(tmp_path / "biaser" / "best.pt")["epoch"] == result.best_epoch
+    with pytest.raises(ValueError, match="biaser.selection"):
+        BiaserTrainConfig(selection="median")

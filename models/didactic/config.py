@@ -176,6 +176,14 @@ class BiaserTrainConfig:
         train_size: training scenes used by this phase (None = all): the K1 cache costs
             K1 decoder passes and cost evaluations per scene, the dominant CPU cost.
         seed: seeds initialisation, shuffling, sigma and latent noise.
+        lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
+            (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
+        lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
+        selection: what picks ``best.pt`` on the validation scenes: "mean_abs_error"
+            (default: the per-scene |risk error(4)| averaged over scenes and ``val_sigmas``,
+            dominated by the sampling noise of 4 samples) or "max_abs_mean_error" (the largest
+            |mean risk error(4)| over ``val_sigmas``: the quantity of Table 3's risk error
+            column and of issue 3's bound).
         latent_sampling: how the K1 unbiased and K2 biased latents are drawn in training:
             "rqmc" (randomised Sobol points: lower variance of r and r_hat, which the
             asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"
@@ -210,8 +218,24 @@ class BiaserTrainConfig:
     residual: bool = True
     sigma_gate: bool = True
     latent_sampling: str = "rqmc"
+    lr_schedule: str = "constant"
+    lr_min_factor: float = 0.0
+    selection: str = "mean_abs_error"
 
     def __post_init__(self) -> None:
+        if self.selection not in ("mean_abs_error", "max_abs_mean_error"):
+            raise ValueError(
+                "biaser.selection must be 'mean_abs_error' or 'max_abs_mean_error', "
+                f"got {self.selection!r}"
+            )
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(
+                f"biaser.lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
+            )
+        if not 0.0 <= self.lr_min_factor <= 1.0:
+            raise ValueError(
+                f"biaser.lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}"
+            )
         for name in ("epochs", "batch_size", "k1", "k2"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:

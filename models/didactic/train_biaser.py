@@ -42,9 +42,21 @@ from models.objectives import (
     sample_sigma,
 )
 from models.training.config_io import to_jsonable
-from models.training.trainer import Selection, Trainer, TrainerConfig, TrainResult, seeded_setup
+from models.training.trainer import (
+    LRSchedule,
+    Selection,
+    Trainer,
+    TrainerConfig,
+    TrainResult,
+    seeded_setup,
+)
 
 BIASER_PHASE = "biaser"
+BIASER_SELECTION_METRICS = {
+    "mean_abs_error": "val_risk_abs_error",
+    "max_abs_mean_error": "val_risk_max_abs_mean_error",
+}
+"""``biaser.selection`` -> the validation metric that picks ``best.pt``."""
 CACHE_SEED_OFFSET = 7_919
 VAL_SEED_OFFSET = 1_000_003
 VAL_RISK_SAMPLES = 4
@@ -183,6 +195,8 @@ class BiaserTask:
             abs_errors.append(float(err.abs().mean()))
             out[f"risk_abs_error_{sigma_value:g}"] = abs_errors[-1]
         out["risk_abs_error"] = sum(abs_errors) / len(abs_errors)
+        out["risk_max_abs_mean_error"] = max(abs(out[f"risk_error_{s:g}"])
+                                             for s in cfg.val_sigmas)
         return out
 
 
@@ -215,8 +229,11 @@ def train_biaser(
                       cache_file=out_dir / K1_CACHE_NAME)
     trainer_cfg = TrainerConfig(
         out_dir=out_dir, epochs=preset.biaser.epochs, seed=preset.biaser.seed,
-        selection_metric="val_risk_abs_error", selection=Selection.MIN,
+        selection_metric=BIASER_SELECTION_METRICS[preset.biaser.selection],
+        selection=Selection.MIN,
         resumable_fields=("biaser.epochs", "cvae_checkpoint"), progress=progress,
+        lr_schedule=LRSchedule(preset.biaser.lr_schedule),
+        lr_min_factor=preset.biaser.lr_min_factor,
     )
     resolved = biaser_resolved_config(preset, cvae_config, cvae_path)
     return Trainer(trainer_cfg, task, resolved, generator).fit(resume=resume)
