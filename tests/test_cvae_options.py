@@ -149,6 +149,12 @@ def test_didactic_preset_cvae_is_the_one_the_fde_study_chose() -> None:
     assert (preset.cvae.batch_size, preset.cvae.epochs, preset.cvae.lr) == (128, 25, 1e-3)
     assert (preset.cvae.lr_schedule, preset.model.past_encoding) == ("constant", "positions")
     assert (preset.cvae.kl_weight, preset.cvae.free_bits) == (0.3, 0.1)
+    # with that CVAE the biaser's best.pt by mean per-scene |error| over sigma 0..1 was
+    # +0.023 at sigma 0.8 on Table 3; selected by the largest |mean error| over sigma <= 0.95
+    # (sigma 1's finite-K1 target is biased low) it is +0.013
+    assert preset.biaser.selection == "max_abs_mean_error"
+    assert preset.biaser.val_sigmas == (0.0, 0.5, 0.8, 0.95)
+    assert preset.eval.sigmas == (0.0, 0.3, 0.5, 0.8, 0.95, 1.0)
 
 
 def test_biaser_cosine_lr_of_the_last_step(tmp_path: Path, data) -> None:
