@@ -21,6 +21,28 @@ def _checkpoint_file(run_dir: Path, which: str) -> Path:
     return path
 
 
+def _load_phase(
+    run_dir: Path, which: str, phase: str, expect_model: ModelConfig | None
+) -> tuple[dict[str, Any], ModelConfig, Path]:
+    """Read a checkpoint of one training phase and check its model config.
+
+    Returns:
+        (the checkpoint payload, its model config, the checkpoint path).
+    """
+    path = _checkpoint_file(run_dir, which)
+    payload = load_checkpoint(path)
+    config = payload["config"]
+    if config.get("phase") != phase:
+        raise CheckpointError(f"{path}: not a {phase} checkpoint (phase {config.get('phase')!r})")
+    model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
+    if expect_model is not None:
+        # the saved fields with today's defaults filled in: a checkpoint written before a
+        # model field existed equals a config that leaves that field at its default
+        check_config(path, {"model": to_jsonable(model_cfg)},
+                     {"model": to_jsonable(expect_model)})
+    return payload, model_cfg, path
+
+
 def load_cvae(
     run_dir: Path, which: str = BEST_NAME, expect_model: ModelConfig | None = None
 ) -> tuple[DidacticCVAE, dict[str, Any], Path]:
@@ -34,17 +56,8 @@ def load_cvae(
     Returns:
         (cvae in eval mode with frozen parameters, its saved config, checkpoint path).
     """
-    path = _checkpoint_file(run_dir, which)
-    payload = load_checkpoint(path)
+    payload, model_cfg, path = _load_phase(run_dir, which, "cvae", expect_model)
     config = payload["config"]
-    if config.get("phase") != "cvae":
-        raise CheckpointError(f"{path}: not a CVAE checkpoint (phase {config.get('phase')!r})")
-    model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
-    if expect_model is not None:
-        # the saved fields with today's defaults filled in: a checkpoint written before a
-        # model field existed equals a config that leaves that field at its default
-        check_config(path, {"model": to_jsonable(model_cfg)},
-                     {"model": to_jsonable(expect_model)})
     cvae = DidacticCVAE(model_cfg)
     cvae.load_state_dict(payload["modules"]["cvae"])
     cvae.eval()
@@ -56,17 +69,8 @@ def load_biaser(
     run_dir: Path, which: str = BEST_NAME, expect_model: ModelConfig | None = None
 ) -> tuple[BiasedEncoder, dict[str, Any], Path]:
     """Load the biased encoder of a ``rap train biaser`` folder (eval mode, frozen)."""
-    path = _checkpoint_file(run_dir, which)
-    payload = load_checkpoint(path)
+    payload, model_cfg, path = _load_phase(run_dir, which, "biaser", expect_model)
     config = payload["config"]
-    if config.get("phase") != "biaser":
-        raise CheckpointError(f"{path}: not a biaser checkpoint (phase {config.get('phase')!r})")
-    model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
-    if expect_model is not None:
-        # the saved fields with today's defaults filled in: a checkpoint written before a
-        # model field existed equals a config that leaves that field at its default
-        check_config(path, {"model": to_jsonable(model_cfg)},
-                     {"model": to_jsonable(expect_model)})
     biaser = BiasedEncoder(model_cfg, residual=bool(config["biaser"].get("residual", True)),
                            sigma_gate=bool(config["biaser"].get("sigma_gate", False)))
     biaser.load_state_dict(payload["modules"]["biaser"])
