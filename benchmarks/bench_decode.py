@@ -19,12 +19,12 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from preprocess import womd_scenario_fast as fast
-from preprocess.reader import decode_record, detect_format, parse_only
-from preprocess.scenario import SourceFormat
-from preprocess.tfrecord import RawRecord, iter_records
-from preprocess.womd_checks import RecordPlace, check_scenario
-from preprocess.womd_scenario import decode_scenario_generic
+from preprocess.womd import scenario_fast as fast
+from preprocess.womd.checks import RecordPlace, check_scenario
+from preprocess.womd.reader import decode_record, detect_format, parse_only
+from preprocess.womd.scenario import SourceFormat
+from preprocess.womd.scenario_proto import decode_scenario_generic
+from preprocess.womd.tfrecord import RawRecord, iter_records
 
 ROOT = Path(__file__).resolve().parents[1]
 

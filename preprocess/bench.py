@@ -77,8 +77,8 @@ def _data_bytes(path: Path) -> int:
 
 def bench_file(path: Path, config: PreprocessConfig, repeats: int, work: Path) -> FileBench:
     """Measure one file: parse-only baseline, end to end, and the bytes written."""
-    from preprocess.reader import detect_format, parse_only
-    from preprocess.tfrecord import iter_records
+    from preprocess.womd.reader import detect_format, parse_only
+    from preprocess.womd.tfrecord import iter_records
 
     fmt = detect_format(path)
     payloads = [r.data for r in iter_records(path)]
@@ -147,7 +147,7 @@ def run_bench(
             that per-file costs (open, Parquet footer, rename, manifest) are amortised as over
             the ~500 records of a real WOMD shard; 1 benchmarks the files as they are.
     """
-    from preprocess.tfrecord import iter_records, write_records
+    from preprocess.womd.tfrecord import iter_records, write_records
 
     files = expand_inputs(inputs) if inputs else default_inputs()
     if not files:

@@ -22,14 +22,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from preprocess.build.samples import BadScenarioError, build_samples
+from preprocess.build.select import SkipReason
 from preprocess.config import OnError, PreprocessConfig
 from preprocess.errors import CorruptRecordError, InputError, InvalidScenarioError
-from preprocess.manifest import merge_manifest, part_path, write_part
-from preprocess.samples import BadScenarioError, build_samples
-from preprocess.scenario import Scenario, SourceFormat
-from preprocess.schema import SCHEMA_VERSION, read_shard_metadata
-from preprocess.select import SkipReason
-from preprocess.writer import ShardWriter, shard_is_complete
+from preprocess.shards.manifest import merge_manifest, part_path, write_part
+from preprocess.shards.schema import SCHEMA_VERSION, read_shard_metadata
+from preprocess.shards.writer import ShardWriter, shard_is_complete
+from preprocess.womd.scenario import Scenario, SourceFormat
 
 TFRECORD_MARK = "tfrecord"
 """A directory input contributes the files whose name contains this."""
@@ -38,7 +38,7 @@ MAX_EXAMPLES_PER_REASON = 5
 
 
 class RecordLike(Protocol):
-    """What `preprocess.reader.iter_scenarios` yields (`DecodedRecord`)."""
+    """What `preprocess.womd.reader.iter_scenarios` yields (`DecodedRecord`)."""
 
     index: int
     offset: int
@@ -177,7 +177,7 @@ def process_file(
         overwrite: redo the shard even when a complete one exists.
         on_scenario: called with the number of scenarios read so far (progress display).
     """
-    from preprocess import reader  # the decoders are INGEST's module; imported lazily
+    from preprocess.womd import reader  # the decoders are imported lazily
 
     input_path, out_dir = Path(input_path), Path(out_dir)
     final = out_dir / shard_name_for(input_path)

@@ -11,15 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from preprocess.loader import (
+from preprocess.build.polylines import LANE_TYPES
+from preprocess.data.loader import (
     RoleAssignment,
     SampleBatch,
     assign_roles,
     batch_from_table,
     shard_paths,
 )
-from preprocess.polylines import LANE_TYPES
-from preprocess.scenario import WOMD_CURRENT_INDEX, WOMD_NUM_PAST_STEPS, MapType, SignalState
+from preprocess.womd.scenario import WOMD_CURRENT_INDEX, WOMD_NUM_PAST_STEPS, MapType, SignalState
 
 # (label, colour, line width) per map type group.
 _MAP_STYLE: dict[str, tuple[str, float]] = {

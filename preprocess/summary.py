@@ -16,11 +16,11 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from preprocess.loader import batch_from_table, shard_paths
-from preprocess.manifest import MANIFEST_NAME
-from preprocess.samples import AGENT_FEATURES
-from preprocess.scenario import WOMD_CURRENT_INDEX, MapType, ObjectType
-from preprocess.schema import check_schema_version, read_shard_metadata
+from preprocess.build.samples import AGENT_FEATURES
+from preprocess.data.loader import batch_from_table, shard_paths
+from preprocess.shards.manifest import MANIFEST_NAME
+from preprocess.shards.schema import check_schema_version, read_shard_metadata
+from preprocess.womd.scenario import WOMD_CURRENT_INDEX, MapType, ObjectType
 
 
 @dataclass

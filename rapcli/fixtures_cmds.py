@@ -26,7 +26,7 @@ def generate_cmd(
     ] = _DEFAULT_DIR,
 ) -> None:
     """Write the fixtures."""
-    from preprocess.synthetic import write_fixtures
+    from synth.fixtures import write_fixtures
 
     for path in write_fixtures(out):
         typer.echo(f"wrote {path} ({path.stat().st_size} bytes)")
@@ -43,7 +43,7 @@ def check_cmd(
     ] = _DEFAULT_DIR,
 ) -> None:
     """Compare the committed fixtures with freshly generated ones."""
-    from preprocess.synthetic import check_fixtures
+    from synth.fixtures import check_fixtures
 
     problems = check_fixtures(fixtures_dir)
     for line in problems:

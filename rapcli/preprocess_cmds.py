@@ -72,7 +72,7 @@ def preprocess_cmd(
     """Run `preprocess.pipeline.run_preprocess` (help text: _PREPROCESS_HELP)."""
     from preprocess.config import PreprocessConfig
     from preprocess.pipeline import render_summary, run_preprocess
-    from preprocess.scenario import SourceFormat
+    from preprocess.womd.scenario import SourceFormat
 
     config = PreprocessConfig(pairs=pairs, on_error=on_error)
     if fmt == "auto":
@@ -104,7 +104,7 @@ def inspect_cmd(
     index: Annotated[int, typer.Option(help="Which sample to summarise.")] = 0,
 ) -> None:
     """Show the schema, counts, value ranges and one sample of Parquet shards."""
-    from preprocess.schema import SchemaVersionError
+    from preprocess.shards.schema import SchemaVersionError
     from preprocess.summary import inspect_shards, render_inspect
 
     try:
@@ -129,7 +129,7 @@ def plot_scene_cmd(
     ] = False,
 ) -> None:
     """Draw one sample in its frame: map by type, the pair's past and future, neighbours."""
-    from preprocess.loader import RoleAssignment
+    from preprocess.data.loader import RoleAssignment
     from preprocess.plot_scene import plot_scene
 
     roles = RoleAssignment.SWAPPED if swapped else RoleAssignment.STORED

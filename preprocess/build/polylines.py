@@ -1,0 +1,232 @@
+"""Map polylines -> fixed-length chunks, traffic-light states per chunk, nearest-M selection.
+
+Every map feature (lanes, road lines, road edges, crosswalks, speed bumps, driveways, stop
+signs) is resampled by arc length at a fixed spacing and cut into chunks of K points that share
+their end points (a chunk spans (K - 1) * spacing metres). Polygons are closed before
+resampling; a stop sign is a chunk with one valid point. All of it is vectorised over the whole
+map: one pass per scenario, then a cheap nearest-M selection per sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from preprocess.womd.scenario import MapFeatures, MapType, TrafficLights
+
+POLYGON_TYPES: frozenset[int] = frozenset(
+    {int(MapType.CROSSWALK), int(MapType.SPEED_BUMP), int(MapType.DRIVEWAY)}
+)
+LANE_TYPES: frozenset[int] = frozenset(
+    {int(MapType.LANE_FREEWAY), int(MapType.LANE_SURFACE_STREET), int(MapType.LANE_BIKE)}
+)
+NO_SIGNAL: int = -1
+"""Traffic-light state code of a chunk step with no signal information."""
+
+
+@dataclass
+class MapChunks:
+    """All chunks of a scenario map, world coordinates. C = chunks, K = points per chunk.
+
+    Attributes:
+        points_xy_m: (C, K, 2) float64 world points, metres (0 where invalid).
+        valid: (C, K) bool.
+        types: (C,) int8 `MapType` of the feature the chunk came from.
+        feature_ids: (C,) int64 map feature IDs.
+        tl_states: (C, S_past) int8 `SignalState` of the chunk's lane per past step, NO_SIGNAL
+            (-1) where no signal controls it at that step (always for non-lane chunks).
+    """
+
+    points_xy_m: np.ndarray
+    valid: np.ndarray
+    types: np.ndarray
+    feature_ids: np.ndarray
+    tl_states: np.ndarray
+
+    @property
+    def num_chunks(self) -> int:
+        """Number of chunks C."""
+        return int(self.types.shape[0])
+
+
+def resample_polylines(
+    points_xy_m: np.ndarray, point_offsets: np.ndarray, closed: np.ndarray, spacing_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resample every polyline by arc length at `spacing_m`, end points kept.
+
+    Args:
+        points_xy_m: (P, 2) concatenated polyline points, metres.
+        point_offsets: (F + 1,) polyline f owns points[offsets[f]:offsets[f + 1]] (may be empty).
+        closed: (F,) bool, True to close the polyline (polygon outline) before resampling.
+        spacing_m: arc-length step, metres.
+
+    Returns:
+        ((Q, 2) float64 resampled points, (F + 1,) int64 offsets into them). A polyline of
+        length L gets ceil(L / spacing) + 1 points (1 for a single point, 0 when empty).
+    """
+    offsets = np.asarray(point_offsets, dtype=np.int64)
+    counts = np.diff(offsets)
+    closed = np.asarray(closed, dtype=bool) & (counts > 1)
+    num_features = counts.shape[0]
+    if num_features == 0 or counts.sum() == 0:
+        return np.zeros((0, 2), np.float64), np.zeros(num_features + 1, np.int64)
+    pts = np.asarray(points_xy_m, dtype=np.float64)
+    if closed.any():  # extended point list: each closed polyline gets its first point appended
+        ext_counts = counts + closed
+        ext_offsets = np.concatenate([[0], np.cumsum(ext_counts)])
+        feat_of_ext = np.repeat(np.arange(num_features), ext_counts)
+        local = np.arange(ext_offsets[-1]) - ext_offsets[feat_of_ext]
+        local = np.where(local >= counts[feat_of_ext], 0, local)  # the appended closing point
+        pts = pts[offsets[feat_of_ext] + local]
+    else:
+        ext_counts, ext_offsets = counts, offsets
+    # One global, strictly increasing abscissa for np.interp: arc length within a polyline,
+    # and a gap of 1 between consecutive polylines (so no interpolation crosses them).
+    seg = np.empty(pts.shape[0])
+    seg[0] = 0.0
+    seg[1:] = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+    nonempty = ext_counts > 0
+    first = ext_offsets[:-1][nonempty]
+    seg[first[1:]] = 1.0
+    abscissa = np.cumsum(seg)
+    start = np.zeros(num_features)
+    length = np.zeros(num_features)
+    start[nonempty] = abscissa[first]
+    length[nonempty] = abscissa[ext_offsets[1:][nonempty] - 1] - start[nonempty]
+    num_out = np.where(nonempty, np.ceil(length / spacing_m - 1e-9).astype(np.int64) + 1, 0)
+    out_offsets = np.concatenate([[0], np.cumsum(num_out)]).astype(np.int64)
+    feat_of_out = np.repeat(np.arange(num_features), num_out)
+    j = np.arange(out_offsets[-1]) - out_offsets[feat_of_out]
+    query = np.minimum(j * spacing_m, length[feat_of_out]) + start[feat_of_out]
+    out = np.empty((query.shape[0], 2))
+    out[:, 0] = np.interp(query, abscissa, pts[:, 0])
+    out[:, 1] = np.interp(query, abscissa, pts[:, 1])
+    return out, out_offsets
+
+
+def chunk_polylines(
+    points_xy_m: np.ndarray, offsets: np.ndarray, chunk_points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut resampled polylines into chunks of K points sharing their end points.
+
+    Args:
+        points_xy_m: (Q, 2) resampled points.
+        offsets: (F + 1,) polyline offsets into them.
+        chunk_points: K.
+
+    Returns:
+        ((C, K, 2) points, (C, K) bool valid, (C,) int64 polyline index of each chunk).
+    """
+    counts = np.diff(offsets)
+    step = chunk_points - 1
+    num_chunks = np.where(counts > 0, np.maximum(1, -(-(counts - 1) // step)), 0)
+    feat = np.repeat(np.arange(counts.shape[0]), num_chunks)
+    chunk_starts = np.concatenate([[0], np.cumsum(num_chunks)])
+    c_local = np.arange(feat.shape[0]) - chunk_starts[feat]
+    j = c_local[:, None] * step + np.arange(chunk_points)[None, :]
+    valid = j < counts[feat][:, None]
+    idx = offsets[feat][:, None] + np.minimum(j, counts[feat][:, None] - 1)
+    pts = points_xy_m[idx] if points_xy_m.shape[0] else np.zeros((0, chunk_points, 2))
+    pts = np.where(valid[..., None], pts, 0.0)
+    return pts, valid, feat.astype(np.int64)
+
+
+def chunk_traffic_lights(
+    types: np.ndarray,
+    feature_ids: np.ndarray,
+    lights: TrafficLights,
+    steps: np.ndarray,
+) -> np.ndarray:
+    """Signal state of each chunk's lane at the given steps.
+
+    Args:
+        types: (C,) chunk map types.
+        feature_ids: (C,) chunk feature IDs (lane IDs for lane chunks).
+        lights: the scenario's traffic lights, (T, S) per step.
+        steps: (S_past,) step indices to read.
+
+    Returns:
+        (C, S_past) int8 `SignalState` codes, NO_SIGNAL where no valid signal names the lane.
+    """
+    out = np.full((types.shape[0], steps.shape[0]), NO_SIGNAL, np.int8)
+    if lights.lane_ids.shape[1] == 0 or types.shape[0] == 0:
+        return out
+    # The valid (step, lane, state) entries, then one comparison of lane chunks against them.
+    lane_ids = lights.lane_ids[steps]  # (S_past, S)
+    ok = lights.valid[steps] & (lane_ids >= 0)
+    step_of, slot_of = np.nonzero(ok)
+    entry_lane = lane_ids[step_of, slot_of]
+    entry_state = lights.states[steps][step_of, slot_of]
+    lane_chunks = np.flatnonzero(np.isin(types, list(LANE_TYPES)))
+    chunk_of, entry_of = np.nonzero(feature_ids[lane_chunks][:, None] == entry_lane[None, :])
+    out[lane_chunks[chunk_of], step_of[entry_of]] = entry_state[entry_of]
+    return out
+
+
+def build_map_chunks(
+    map_features: MapFeatures,
+    lights: TrafficLights,
+    past_steps: np.ndarray,
+    chunk_points: int,
+    spacing_m: float,
+) -> MapChunks:
+    """All chunks of a scenario map (world coordinates), with traffic-light states.
+
+    Args:
+        map_features: the scenario map.
+        lights: its traffic lights.
+        past_steps: (S_past,) the past steps whose signal states are attached.
+        chunk_points: K.
+        spacing_m: resampling step, metres.
+
+    Returns:
+        The scenario's `MapChunks`.
+    """
+    types = np.asarray(map_features.types, dtype=np.int64)
+    closed = np.isin(types, list(POLYGON_TYPES))
+    res_pts, res_off = resample_polylines(
+        map_features.points_m[:, :2], map_features.point_offsets, closed, spacing_m
+    )
+    pts, valid, feat = chunk_polylines(res_pts, res_off, chunk_points)
+    chunk_types = types[feat].astype(np.int8)
+    chunk_ids = np.asarray(map_features.ids, dtype=np.int64)[feat]
+    tl = chunk_traffic_lights(chunk_types, chunk_ids, lights, past_steps)
+    return MapChunks(pts, valid, chunk_types, chunk_ids, tl)
+
+
+def nearest_chunks(
+    chunks: MapChunks, centres_xy_m: np.ndarray, max_chunks: int, radius_m: float
+) -> np.ndarray:
+    """Return the indices of the chunks nearest to any of the centres, nearest first.
+
+    Args:
+        chunks: the scenario's chunks.
+        centres_xy_m: (N, 2) world points (the pair at the current step).
+        max_chunks: M.
+        radius_m: chunks whose nearest valid point is farther than this are dropped.
+
+    Returns:
+        (M',) int64 chunk indices, M' <= M.
+    """
+    if chunks.num_chunks == 0:
+        return np.zeros(0, np.int64)
+    x, y = chunks.points_xy_m[..., 0], chunks.points_xy_m[..., 1]  # (C, K) each
+    d2 = np.full(x.shape, np.inf)
+    for cx, cy in np.asarray(centres_xy_m, dtype=np.float64):  # N = 2 centres: no 4-D temporaries
+        np.minimum(d2, (x - cx) ** 2 + (y - cy) ** 2, out=d2)
+    d2 = np.where(chunks.valid, d2, np.inf).min(axis=1)
+    inside = np.flatnonzero(d2 <= radius_m * radius_m)
+    order = np.lexsort((inside, quantise_distance(np.sqrt(d2[inside]))))
+    return inside[order[:max_chunks]].astype(np.int64)
+
+
+ORDER_RESOLUTION_M: float = 0.1
+"""Distances are ranked at this resolution, ties broken by index: the same scene decoded from
+float32 (tf.Example) or float64 (Scenario proto) coordinates then ranks its chunks and
+neighbours the same way, symmetric scenes included."""
+
+
+def quantise_distance(dist_m: np.ndarray) -> np.ndarray:
+    """(N,) distances -> (N,) int64 multiples of ORDER_RESOLUTION_M (the ranking key)."""
+    return np.round(np.asarray(dist_m) / ORDER_RESOLUTION_M).astype(np.int64)

@@ -1,0 +1,144 @@
+"""Which (predicted agent, ego) pairs a scenario yields, and which neighbours each keeps.
+
+Selection follows the paper's WOMD setting (section 5.4): in interactive mode the two
+objects_of_interest form the pair; in sdc mode the self-driving car is the ego of every
+tracks_to_predict agent. Anything that cannot make a sample is returned as a skip with a
+reason, never dropped silently.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from preprocess.config import PairMode, PreprocessConfig
+from preprocess.build.polylines import quantise_distance
+from preprocess.womd.scenario import Scenario
+
+
+class SkipReason(str, enum.Enum):
+    """Why a scenario or a candidate pair made no sample (counted in the manifest)."""
+
+    OOI_NOT_TWO = "objects_of_interest_not_two"
+    OOI_NOT_IN_TRACKS = "objects_of_interest_not_in_tracks"
+    NO_TRACKS_TO_PREDICT = "no_tracks_to_predict"
+    NO_SDC = "sdc_index_out_of_range"
+    PREDICTED_IS_SDC = "predicted_agent_is_sdc"
+    INVALID_AT_CURRENT = "agent_invalid_at_current_step"
+    BAD_RECORD = "bad_record"
+
+
+@dataclass(frozen=True)
+class PairSelection:
+    """One candidate sample: indices into `scenario.tracks`.
+
+    Attributes:
+        predicted_index: the agent to forecast in the stored role assignment (agent row 0).
+        ego_index: the conditioning robot in the stored role assignment (agent row 1).
+    """
+
+    predicted_index: int
+    ego_index: int
+
+
+@dataclass(frozen=True)
+class Skip:
+    """A skipped scenario or candidate pair: reason and a human-readable detail."""
+
+    reason: SkipReason
+    detail: str
+
+
+def select_pairs(scenario: Scenario, mode: PairMode) -> tuple[list[PairSelection], list[Skip]]:
+    """Candidate pairs of a scenario, and the skipped ones with their reasons.
+
+    Interactive: the two objects_of_interest, in track order; the first is stored as the
+    predicted agent, the second as the ego (the loader can swap them). Sdc: the sdc is the ego
+    of each tracks_to_predict agent, in tracks_to_predict order.
+
+    Args:
+        scenario: the decoded scenario.
+        mode: pair mode.
+
+    Returns:
+        (pairs whose two agents are valid at the current step, skips).
+    """
+    tracks = scenario.tracks
+    num_tracks = int(tracks.ids.shape[0])
+    cur = scenario.current_time_index
+    skips: list[Skip] = []
+    candidates: list[PairSelection] = []
+    if mode is PairMode.INTERACTIVE:
+        ooi = np.asarray(scenario.objects_of_interest, dtype=np.int64)
+        if ooi.shape[0] != 2:
+            return [], [Skip(SkipReason.OOI_NOT_TWO, f"{ooi.shape[0]} objects_of_interest")]
+        match = tracks.ids[None, :] == ooi[:, None]
+        if not match.any(axis=1).all():
+            return [], [Skip(SkipReason.OOI_NOT_IN_TRACKS, f"objects_of_interest {ooi.tolist()}")]
+        first, second = sorted(int(np.argmax(row)) for row in match)
+        candidates.append(PairSelection(predicted_index=first, ego_index=second))
+    elif mode is PairMode.SDC:
+        sdc = scenario.sdc_index
+        if not 0 <= sdc < num_tracks:
+            return [], [Skip(SkipReason.NO_SDC, f"sdc_index {sdc} with {num_tracks} tracks")]
+        ttp = np.asarray(scenario.tracks_to_predict, dtype=np.int64)
+        if ttp.shape[0] == 0:
+            return [], [Skip(SkipReason.NO_TRACKS_TO_PREDICT, "tracks_to_predict is empty")]
+        for idx in ttp.tolist():
+            if idx == sdc:
+                skips.append(Skip(SkipReason.PREDICTED_IS_SDC, f"track {int(tracks.ids[idx])}"))
+            elif not 0 <= idx < num_tracks:
+                skips.append(
+                    Skip(SkipReason.NO_TRACKS_TO_PREDICT, f"track index {idx} out of range")
+                )
+            else:
+                candidates.append(PairSelection(predicted_index=int(idx), ego_index=sdc))
+    else:
+        raise ValueError(f"unknown pair mode {mode!r}")
+
+    pairs: list[PairSelection] = []
+    for pair in candidates:
+        invalid = [i for i in (pair.predicted_index, pair.ego_index) if not tracks.valid[i, cur]]
+        if invalid:
+            ids = ", ".join(str(int(tracks.ids[i])) for i in invalid)
+            skips.append(
+                Skip(SkipReason.INVALID_AT_CURRENT, f"track {ids} invalid at current step {cur}")
+            )
+        else:
+            pairs.append(pair)
+    return pairs, skips
+
+
+def select_neighbours(
+    scenario: Scenario, pair: PairSelection, config: PreprocessConfig
+) -> np.ndarray:
+    """Nearest neighbours of a pair at the current step (reference rule, DESIGN.md section 5).
+
+    An agent valid at the current step is kept when it is moving (speed >= static_speed_mps)
+    within moving_radius_m, or static within static_radius_m, of the nearer agent of the pair.
+    Nearest first (at 10 cm resolution), ties by track order; at most max_neighbours.
+
+    Args:
+        scenario: the decoded scenario.
+        pair: the pair (excluded from the neighbours).
+        config: radii and count.
+
+    Returns:
+        (N,) int64 indices into `scenario.tracks`, N <= config.max_neighbours.
+    """
+    tracks = scenario.tracks
+    cur = scenario.current_time_index
+    xy = tracks.xyz_m[:, cur, :2]
+    centres = xy[[pair.predicted_index, pair.ego_index]]
+    dist_m = np.min(np.linalg.norm(xy[:, None, :] - centres[None, :, :], axis=-1), axis=1)
+    speed_mps = np.linalg.norm(tracks.velocity_mps[:, cur].astype(np.float64), axis=-1)
+    moving = speed_mps >= config.static_speed_mps
+    radius_m = np.where(moving, config.moving_radius_m, config.static_radius_m)
+    keep = tracks.valid[:, cur] & np.isfinite(dist_m) & (dist_m <= radius_m)
+    keep[[pair.predicted_index, pair.ego_index]] = False
+    candidates = np.flatnonzero(keep)
+    # Ranked at 10 cm resolution, ties by track order (see polylines.ORDER_RESOLUTION_M).
+    order = np.lexsort((candidates, quantise_distance(dist_m[candidates])))
+    return candidates[order[: config.max_neighbours]].astype(np.int64)

@@ -1,0 +1,1 @@
+"""What training reads: typed batches, role assignment, shard iteration."""

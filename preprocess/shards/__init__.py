@@ -1,0 +1,1 @@
+"""The Parquet shard contract: schema, atomic writer, manifest."""

@@ -1,0 +1,101 @@
+"""Atomic file writes: the one implementation every package of the toolkit uses.
+
+A file is written under a unique hidden temporary name in its own folder (same filesystem, so
+the final `os.replace` is atomic on POSIX) and renamed over the target only once it is whole.
+A reader therefore sees the old file or the new one, never a half-written one; a crash or an
+exception leaves the old file untouched and removes the temporary. Leftover temporaries of a
+killed process match `TEMP_GLOB` and can be swept by the next run (`remove_stale_temporaries`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Final
+
+TEMP_SUFFIX: Final[str] = ".tmp"
+TEMP_GLOB: Final[str] = ".*.tmp"
+
+
+def temp_path_for(path: str | Path) -> Path:
+    """Return a unique hidden temporary name beside `path` (pid and random tag in it)."""
+    final = Path(path)
+    return final.with_name(f".{final.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}{TEMP_SUFFIX}")
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, mode: int = 0o644) -> Iterator[Path]:
+    """Yield a temporary path to write; rename it over `path` if the block succeeds.
+
+    The parent folder must exist. On any exception the temporary is removed and `path` keeps
+    its old content (or stays absent).
+
+    Args:
+        path: the final file.
+        mode: permission bits of the written file (temporaries are often created 0600).
+    """
+    final = Path(path)
+    tmp = temp_path_for(final)
+    try:
+        yield tmp
+        if not tmp.exists():
+            raise FileNotFoundError(f"{tmp}: nothing was written for {final}")
+        os.chmod(tmp, mode)
+        os.replace(tmp, final)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write `data` to `path` atomically (flushed and fsynced before the rename)."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 `text` to `path` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(
+    path: str | Path, obj: Any, indent: int | None = 2, sort_keys: bool = False
+) -> None:
+    """Write `obj` as JSON with a trailing newline, atomically."""
+    atomic_write_text(path, json.dumps(obj, indent=indent, sort_keys=sort_keys) + "\n")
+
+
+def remove_stale_temporaries(folder: str | Path) -> list[Path]:
+    """Remove temporaries left in `folder` by processes that no longer run.
+
+    A temporary whose embedded pid is a live process is kept (another writer may be busy).
+
+    Returns:
+        The removed paths.
+    """
+    removed: list[Path] = []
+    for tmp in Path(folder).glob(TEMP_GLOB):
+        parts = tmp.name.rsplit(".", 3)  # [".name", pid, tag, "tmp"]
+        pid = int(parts[1]) if len(parts) == 4 and parts[1].isdigit() else None
+        if pid is not None and pid != os.getpid() and _alive(pid):
+            continue
+        if pid == os.getpid():
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True

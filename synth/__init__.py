@@ -1,0 +1,1 @@
+"""WOMD-format synthetic traffic: the fixture scenes today, the `rap synth` generator next."""
