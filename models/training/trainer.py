@@ -35,6 +35,10 @@ from models.training.config_io import write_json_atomic
 from models.training.metrics_log import MetricsLog
 
 
+class NonFiniteLossError(RuntimeError):
+    """A training loss became NaN or infinite; the run stopped, ``last.pt`` is the last good one."""
+
+
 class Selection(str, Enum):
     """How the validation metric picks ``best.pt``."""
 
@@ -120,6 +124,16 @@ class TrainerConfig:
             number only, so a resumed run continues the same schedule; extending a run
             (more ``epochs``) stretches what is left of it.
         lr_min_factor: final lr of the cosine as a fraction of the base lr, in [0, 1].
+        stop_on_nonfinite_loss: raise :class:`NonFiniteLossError` (before the optimiser
+            step, so ``last.pt`` of the previous epoch stays the last good checkpoint) when a
+            loss is not finite, instead of training on.
+        loss_is_finite: the test used for that (default: this process's loss is finite);
+            under DistributedDataParallel pass one that agrees over all ranks, so that every
+            rank stops at the same step and none waits forever in a collective.
+        write_outputs: write checkpoints, config and metrics (False on the non-main ranks
+            of a distributed run, which train and validate but leave the files to rank 0).
+        record_steps: add the optimiser-step count (``step``, continued by a resume) to
+            every metrics row.
     """
 
     out_dir: Path
@@ -132,6 +146,10 @@ class TrainerConfig:
     grad_clip_norm: float | None = None
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    stop_on_nonfinite_loss: bool = False
+    loss_is_finite: Callable[[Tensor], bool] | None = None
+    write_outputs: bool = True
+    record_steps: bool = False
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -182,6 +200,7 @@ class Trainer:
         self.start_epoch = 0
         self.best_value = math.inf
         self.best_epoch = 0
+        self.global_step = 0
 
     # -- checkpoints ----------------------------------------------------------------------
     def _payload(self, epoch: int, row: dict[str, Any]) -> dict[str, Any]:
@@ -194,6 +213,7 @@ class Trainer:
             "torch_rng": torch.get_rng_state(),
             "best": {"value": self.best_value, "epoch": self.best_epoch},
             "metrics": row,
+            "step": self.global_step,
         }
 
     def _restore(self, path: Path) -> None:
@@ -210,7 +230,9 @@ class Trainer:
         self.start_epoch = int(payload["epoch"])
         self.best_value = float(payload["best"]["value"])
         self.best_epoch = int(payload["best"]["epoch"])
-        self.metrics.load(self.start_epoch)
+        self.global_step = int(payload.get("step", 0))
+        if self.config.write_outputs:
+            self.metrics.load(self.start_epoch)
         self.log(f"resumed from {path} after epoch {self.start_epoch}")
 
     # -- loop -----------------------------------------------------------------------------
@@ -233,9 +255,11 @@ class Trainer:
                 f"{last}: a checkpoint already exists; pass --resume to continue it "
                 "or choose another --out directory"
             )
-        out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / CONFIG_NAME, self.resolved_config)
-        if not resume:
+        writes = self.config.write_outputs
+        if writes:
+            out.mkdir(parents=True, exist_ok=True)
+            write_json_atomic(out / CONFIG_NAME, self.resolved_config)
+        if not resume and writes:
             self.metrics.load(0)
 
         for epoch in range(self.start_epoch + 1, self.config.epochs + 1):
@@ -244,10 +268,14 @@ class Trainer:
             score = self.config.selection.score(float(value))
             if score < self.best_value:
                 self.best_value, self.best_epoch = score, epoch
-                save_checkpoint(out / BEST_NAME, self._payload(epoch, row))
+                if writes:
+                    save_checkpoint(out / BEST_NAME, self._payload(epoch, row))
             row["best_epoch"] = self.best_epoch
-            self.metrics.append(row)
-            save_checkpoint(last, self._payload(epoch, row))
+            if writes:
+                self.metrics.append(row)
+                save_checkpoint(last, self._payload(epoch, row))
+            else:
+                self.metrics.rows.append(row)
             shown = ", ".join(
                 f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()
             )
@@ -279,12 +307,22 @@ class Trainer:
                 for group, base in zip(self.optimizer.param_groups, self.base_lrs, strict=True):
                     group["lr"] = base * factor
             loss, metrics = self.task.train_step(batch, epoch, self.generator)
+            if self.config.stop_on_nonfinite_loss:
+                check = self.config.loss_is_finite or (
+                    lambda value: bool(torch.isfinite(value.detach()).all()))
+                if not check(loss):
+                    raise NonFiniteLossError(
+                        f"epoch {epoch}, step {self.global_step + 1}: training loss is "
+                        f"{float(loss.detach())}; stopped before the update, "
+                        f"{self.config.out_dir / LAST_NAME} (if any) is the last good "
+                        "checkpoint (resume it with --resume, e.g. with a lower lr)")
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if self.config.grad_clip_norm is not None:
                 params = [p for g in self.optimizer.param_groups for p in g["params"]]
                 torch.nn.utils.clip_grad_norm_(params, self.config.grad_clip_norm)
             self.optimizer.step()
+            self.global_step += 1
             for key, value in metrics.items():
                 sums[key] = sums.get(key, 0.0) + float(value)
             n_batches += 1
@@ -295,6 +333,8 @@ class Trainer:
         with torch.no_grad():
             val = self.task.validate(epoch)
         row: dict[str, Any] = {"epoch": epoch}
+        if self.config.record_steps:
+            row["step"] = self.global_step
         row.update({f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()})
         row.update({f"val_{k}": float(v) for k, v in val.items()})
         row["train_s"] = round(train_s, 3)

@@ -1,0 +1,296 @@
+"""Config dataclasses of the WOMD forecaster (docs/womd.md, paper section 5.4 and supplement).
+
+Every field is validated in ``__post_init__`` with an error naming the field and the value.
+Presets are JSON files in ``models/womd/presets/`` (see :mod:`models.womd.presets`); the
+resolved config is saved beside every checkpoint and used to rebuild the model.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import Any, Final
+
+from preprocess.womd.scenario import WOMD_DT_S, WOMD_NUM_FUTURE_STEPS, WOMD_NUM_PAST_STEPS
+
+FAMILY: Final[str] = "womd"
+"""Family name written into every resolved config and checked on load."""
+PAST_STEPS: Final[int] = WOMD_NUM_PAST_STEPS
+FUTURE_STEPS: Final[int] = WOMD_NUM_FUTURE_STEPS
+DT_S: Final[float] = WOMD_DT_S
+NUM_AGENT_TYPES: Final[int] = 4
+"""Type one-hot: vehicle, pedestrian, cyclist, other (UNSET counts as other)."""
+NUM_MAP_TYPES: Final[int] = 20
+"""Map-type one-hot over the tf.Example roadgraph codes 0..19 (`MapType`)."""
+NUM_SIGNAL_CLASSES: Final[int] = 10
+"""Traffic-light one-hot: no signal + the 9 `SignalState` values."""
+
+
+class DecoderOutput(str, enum.Enum):
+    """What the decoder's 80 x 2 outputs mean.
+
+    ACCELERATION (default): accelerations (m/s^2) integrated twice from the predicted agent's
+    current position and velocity, so every forecast starts where and as fast as the agent
+    is; forecasts are smooth and the velocities the TTC cost needs are consistent with the
+    positions. POSITION: positions directly (each step its own output, frame metres / scale).
+    """
+
+    ACCELERATION = "acceleration"
+    POSITION = "position"
+
+
+def _positive(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
+
+def _choice(name: str, value: Any, cls: type[enum.Enum]) -> None:
+    allowed = [m.value for m in cls]
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class WomdModelConfig:
+    """Architecture (docs/womd.md "Model").
+
+    Attributes:
+        width: model width d of agent, polyline and context vectors (paper: the CG blocks'
+            hidden size 256 is "twice the input dimension", so d = 128).
+        mlp_hidden: hidden size of every MLP module (paper: 256).
+        mlp_layers: hidden ReLU layers per MLP module, each followed by a linear output layer
+            (the didactic family reads the paper's "3 layers" the same way).
+        cg_blocks: context-gating blocks per multi-context-gating stack (paper: 3).
+        latent_dim: latent size (paper: 16).
+        max_agents: agent rows used (predicted, ego, then the nearest neighbours).
+        max_map_chunks: map chunks used (the shards store them nearest first).
+        decoder_output: see :class:`DecoderOutput`.
+        position_scale_m: positions are divided by this before entering a network.
+        velocity_scale_mps: velocities are divided by this.
+        size_scale_m: agent length / width are divided by this.
+        accel_scale_mps2: the decoder's acceleration outputs are multiplied by this.
+        min_logvar: lower clamp of every predicted log-variance (numerical safety).
+        max_logvar: upper clamp.
+    """
+
+    width: int = 128
+    mlp_hidden: int = 256
+    mlp_layers: int = 3
+    cg_blocks: int = 3
+    latent_dim: int = 16
+    max_agents: int = 52
+    max_map_chunks: int = 128
+    decoder_output: str = DecoderOutput.ACCELERATION.value
+    position_scale_m: float = 20.0
+    velocity_scale_mps: float = 10.0
+    size_scale_m: float = 5.0
+    accel_scale_mps2: float = 2.0
+    min_logvar: float = -10.0
+    max_logvar: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("width", "mlp_hidden", "mlp_layers", "cg_blocks", "latent_dim",
+                     "max_map_chunks"):
+            _positive_int(f"model.{name}", getattr(self, name))
+        _positive_int("model.max_agents", self.max_agents)
+        if self.max_agents < 2:
+            raise ValueError(f"model.max_agents must be >= 2 (predicted + ego), "
+                             f"got {self.max_agents!r}")
+        _choice("model.decoder_output", self.decoder_output, DecoderOutput)
+        for name in ("position_scale_m", "velocity_scale_mps", "size_scale_m",
+                     "accel_scale_mps2"):
+            _positive(f"model.{name}", getattr(self, name))
+        if not self.min_logvar < self.max_logvar:
+            raise ValueError(f"model.min_logvar must be < model.max_logvar, got "
+                             f"{self.min_logvar!r} and {self.max_logvar!r}")
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """How training batches are streamed from the shards (:mod:`preprocess.data.stream`).
+
+    Attributes:
+        shuffle_buffer: samples held by each worker's shuffle buffer (bounds memory).
+        num_workers: DataLoader worker processes per rank (0 = read in the main process).
+        random_roles: swap the pair's roles with probability 0.5 in training (reference).
+    """
+
+    shuffle_buffer: int = 512
+    num_workers: int = 0
+    random_roles: bool = True
+
+    def __post_init__(self) -> None:
+        _positive_int("data.shuffle_buffer", self.shuffle_buffer)
+        if isinstance(self.num_workers, bool) or not isinstance(self.num_workers, int) \
+                or self.num_workers < 0:
+            raise ValueError(f"data.num_workers must be an integer >= 0, got {self.num_workers!r}")
+
+
+@dataclass(frozen=True)
+class WomdCVAETrainConfig:
+    """Phase 1: the CVAE on the ELBO with the KL to the inferred prior.
+
+    Attributes:
+        epochs: passes over the training shards.
+        batch_size: samples per optimiser step, over all ranks together.
+        lr: AdamW learning rate (reference 3e-4).
+        weight_decay: AdamW weight decay.
+        grad_clip_norm: gradient-norm clip (None: no clipping).
+        lr_schedule: "constant" or "cosine" (over the whole run, per step).
+        lr_min_factor: final lr of the cosine as a fraction of ``lr``.
+        kl_weight: weight of the KL term (reference 1.0).
+        free_bits: nats per latent dimension not penalised (reference 0.01).
+        seed: seeds initialisation, the stream order, role swaps and latent noise.
+        val_samples: samples per scene for the validation minFDE.
+        val_max_batches: validation batches per epoch (None: the whole validation data).
+    """
+
+    epochs: int = 200
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    grad_clip_norm: float | None = 1.0
+    lr_schedule: str = "cosine"
+    lr_min_factor: float = 0.05
+    kl_weight: float = 1.0
+    free_bits: float = 0.01
+    seed: int = 0
+    val_samples: int = 16
+    val_max_batches: int | None = None
+
+    def __post_init__(self) -> None:
+        _check_train("cvae", self.epochs, self.batch_size, self.lr, self.weight_decay,
+                     self.grad_clip_norm, self.lr_schedule, self.lr_min_factor)
+        _positive("cvae.kl_weight", self.kl_weight)
+        if not self.free_bits >= 0:
+            raise ValueError(f"cvae.free_bits must be >= 0, got {self.free_bits!r}")
+        _positive_int("cvae.val_samples", self.val_samples)
+        if self.val_max_batches is not None:
+            _positive_int("cvae.val_max_batches", self.val_max_batches)
+
+
+@dataclass(frozen=True)
+class WomdBiaserTrainConfig:
+    """Phase 2: the risk-biased encoder by Algorithm 1 (CVAE frozen).
+
+    Attributes:
+        epochs: passes over the training shards.
+        batch_size: samples per step (all ranks together).
+        lr: AdamW learning rate.
+        weight_decay: AdamW weight decay.
+        grad_clip_norm: gradient-norm clip (None: no clipping).
+        lr_schedule: "constant" or "cosine".
+        lr_min_factor: final lr of the cosine as a fraction of ``lr``.
+        k1: unbiased samples per scene for the reference risk (reference 32).
+        k2: biased samples per scene for the mean cost (reference 16).
+        asymmetry: s of the asymmetric risk loss (reference 30).
+        rho_form: "continuous" (default) or "paper".
+        sigma_sampler: "log-uniform" (reference) or "uniform".
+        ratio_start: initial alpha / beta (reference 1 for WOMD).
+        ratio_growth: alpha / beta multiplied by this after every epoch (reference 1.5).
+        ratio_max: cap on alpha / beta (reference 1e3).
+        alpha_plus_beta: alpha + beta, kept fixed.
+        val_sigmas: risk levels of the per-epoch validation risk error.
+        val_max_batches: validation batches per epoch (None: all).
+        condition_on_ego_plan: the biased encoder also sees the ego's future (ground truth
+            in training and evaluation: the plan), not only its past (paper: past only).
+        seed: seeds initialisation, the stream order, sigma and latent noise.
+    """
+
+    epochs: int = 100
+    batch_size: int = 64
+    lr: float = 3e-4
+    weight_decay: float = 1e-4
+    grad_clip_norm: float | None = 1.0
+    lr_schedule: str = "constant"
+    lr_min_factor: float = 0.0
+    k1: int = 32
+    k2: int = 16
+    asymmetry: float = 30.0
+    rho_form: str = "continuous"
+    sigma_sampler: str = "log-uniform"
+    ratio_start: float = 1.0
+    ratio_growth: float = 1.5
+    ratio_max: float = 1e3
+    alpha_plus_beta: float = 1.0
+    val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.95)
+    val_max_batches: int | None = None
+    condition_on_ego_plan: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        _check_train("biaser", self.epochs, self.batch_size, self.lr, self.weight_decay,
+                     self.grad_clip_norm, self.lr_schedule, self.lr_min_factor)
+        _positive_int("biaser.k1", self.k1)
+        _positive_int("biaser.k2", self.k2)
+        for name in ("asymmetry", "ratio_start", "ratio_growth", "ratio_max",
+                     "alpha_plus_beta"):
+            _positive(f"biaser.{name}", getattr(self, name))
+        if self.rho_form not in ("continuous", "paper"):
+            raise ValueError(f"biaser.rho_form must be 'continuous' or 'paper', "
+                             f"got {self.rho_form!r}")
+        if self.sigma_sampler not in ("log-uniform", "uniform"):
+            raise ValueError(f"biaser.sigma_sampler must be 'log-uniform' or 'uniform', "
+                             f"got {self.sigma_sampler!r}")
+        if not self.val_sigmas or not all(0.0 <= s <= 1.0 for s in self.val_sigmas):
+            raise ValueError(f"biaser.val_sigmas must be a non-empty list in [0, 1], "
+                             f"got {self.val_sigmas!r}")
+        if self.val_max_batches is not None:
+            _positive_int("biaser.val_max_batches", self.val_max_batches)
+        if not isinstance(self.condition_on_ego_plan, bool):
+            raise ValueError(f"biaser.condition_on_ego_plan must be true or false, "
+                             f"got {self.condition_on_ego_plan!r}")
+
+
+def _check_train(section: str, epochs: Any, batch_size: Any, lr: Any, weight_decay: Any,
+                 grad_clip_norm: Any, lr_schedule: Any, lr_min_factor: Any) -> None:
+    _positive_int(f"{section}.epochs", epochs)
+    _positive_int(f"{section}.batch_size", batch_size)
+    _positive(f"{section}.lr", lr)
+    if not weight_decay >= 0:
+        raise ValueError(f"{section}.weight_decay must be >= 0, got {weight_decay!r}")
+    if grad_clip_norm is not None:
+        _positive(f"{section}.grad_clip_norm", grad_clip_norm)
+    if lr_schedule not in ("constant", "cosine"):
+        raise ValueError(f"{section}.lr_schedule must be 'constant' or 'cosine', "
+                         f"got {lr_schedule!r}")
+    if not 0.0 <= lr_min_factor <= 1.0:
+        raise ValueError(f"{section}.lr_min_factor must lie in [0, 1], got {lr_min_factor!r}")
+
+
+@dataclass(frozen=True)
+class WomdPreset:
+    """A complete WOMD preset: model, data stream, both training phases, cost.
+
+    Attributes:
+        name: preset name.
+        family: must be "womd".
+        description: one line for humans.
+        model: architecture.
+        data: streaming settings.
+        cvae: phase 1.
+        biaser: phase 2.
+        cost: overrides of `models.cost.TTCCostConfig` (WOMD default eps 0.1 m/s, scale 10).
+        torch_threads: torch intra-op threads on the CPU (None: torch's default).
+    """
+
+    name: str
+    family: str = FAMILY
+    description: str = ""
+    model: WomdModelConfig = field(default_factory=WomdModelConfig)
+    data: StreamConfig = field(default_factory=StreamConfig)
+    cvae: WomdCVAETrainConfig = field(default_factory=WomdCVAETrainConfig)
+    biaser: WomdBiaserTrainConfig = field(default_factory=WomdBiaserTrainConfig)
+    cost: dict[str, Any] = field(default_factory=dict)
+    torch_threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.family != FAMILY:
+            raise ValueError(f"family must be {FAMILY!r} for a WOMD preset, got {self.family!r}")
+        if self.torch_threads is not None:
+            _positive_int("torch_threads", self.torch_threads)

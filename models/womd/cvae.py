@@ -1,0 +1,153 @@
+"""The WOMD CVAE: scene encoder, inferred prior, posterior and decoder (paper section 5.4).
+
+Sampling cost: :meth:`WomdCVAE.encode` runs once per scene; :meth:`WomdCVAE.decode` decodes
+any number of latent samples per scene in one batched pass ((B, S) rows) of the decoder MLP,
+so S samples cost one scene-encoder pass plus one decoder pass over B x S rows.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from models.didactic.gaussian import kl_diag_gaussians
+from models.didactic.networks import MLP, GaussianEncoder
+from models.womd.config import DT_S, FUTURE_STEPS, DecoderOutput, WomdModelConfig
+from models.womd.encoders import SceneEncoder, SceneEncoding
+from models.womd.features import FUTURE_FEATURES, future_features, row_future, scene_inputs
+from preprocess.data.loader import PREDICTED_ROW, TorchSampleBatch
+
+
+def sample_latents(
+    mu: Tensor, logvar: Tensor, n_samples: int, generator: torch.Generator | None = None
+) -> Tensor:
+    """Reparameterised samples z = mu + exp(logvar / 2) eps on the device of ``mu``.
+
+    The noise is drawn on the generator's device (CPU generators stay usable with CUDA
+    models, and a seeded run gives the same noise on any device).
+
+    Args:
+        mu: (B, D) means.
+        logvar: (B, D) log-variances.
+        n_samples: S.
+        generator: seeds eps.
+
+    Returns:
+        (B, S, D), differentiable in mu and logvar.
+    """
+    gen_device = generator.device if generator is not None else mu.device
+    eps = torch.randn((mu.shape[0], n_samples, mu.shape[-1]), generator=generator,
+                      device=gen_device, dtype=torch.float32).to(device=mu.device,
+                                                                  dtype=mu.dtype)
+    return mu.unsqueeze(1) + torch.exp(0.5 * logvar).unsqueeze(1) * eps
+
+
+class WomdCVAE(nn.Module):
+    """CVAE over the predicted agent's 80-step future given the scene, KL to the inferred prior."""
+
+    def __init__(self, config: WomdModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        d, h, n = config.width, config.mlp_hidden, config.mlp_layers
+        bounds = (config.min_logvar, config.max_logvar)
+        self.scene_encoder = SceneEncoder(config)
+        self.prior_encoder = GaussianEncoder(3 * d, config.latent_dim, h, n, *bounds)
+        self.future_encoder = MLP(FUTURE_STEPS * FUTURE_FEATURES, d, h, n)
+        self.posterior_encoder = GaussianEncoder(4 * d, config.latent_dim, h, n, *bounds)
+        self.decoder = MLP(3 * d + config.latent_dim, FUTURE_STEPS * 2, h, n)
+
+    def part_sizes(self) -> dict[str, int]:
+        """Parameters per part (the scene encoder split into its four pieces)."""
+        enc = self.scene_encoder
+        parts: dict[str, nn.Module] = {
+            "agent_encoder": enc.agent_encoder, "map_encoder": enc.map_encoder,
+            "social_mcg": enc.social, "map_mcg": enc.map_interaction,
+            "prior_encoder": self.prior_encoder,
+            "posterior_encoder": nn.ModuleList([self.future_encoder, self.posterior_encoder]),
+            "decoder": self.decoder,
+        }
+        return {name: sum(p.numel() for p in m.parameters()) for name, m in parts.items()}
+
+    # -- encoders -------------------------------------------------------------------------
+    def encode(self, batch: TorchSampleBatch) -> SceneEncoding:
+        """Encode the scenes of a batch once (everything the samples share)."""
+        return self.scene_encoder(scene_inputs(batch, self.config))
+
+    def prior(self, encoding: SceneEncoding) -> tuple[Tensor, Tensor]:
+        """Inferred prior q_phi1(z | x): mu, logvar (B, D)."""
+        return self.prior_encoder(encoding.features)
+
+    def posterior(self, encoding: SceneEncoding, batch: TorchSampleBatch) -> tuple[Tensor, Tensor]:
+        """Posterior q_phi2(z | x, y) from the predicted agent's future: mu, logvar (B, D)."""
+        future, valid = row_future(batch, PREDICTED_ROW)
+        encoded = self.future_encoder(future_features(future, valid, self.config))
+        return self.posterior_encoder(torch.cat([encoding.features, encoded], dim=-1))
+
+    # -- decoder --------------------------------------------------------------------------
+    def decode(self, encoding: SceneEncoding, z: Tensor) -> Tensor:
+        """Decode latent samples.
+
+        Args:
+            encoding: the scenes (batch B).
+            z: (B, S, D) latent samples.
+
+        Returns:
+            (B, S, 80, 2) future positions of the predicted agent, frame metres.
+        """
+        batch, n_samples, _ = z.shape
+        features = encoding.features.unsqueeze(1).expand(batch, n_samples, -1)
+        out = self.decoder(torch.cat([features, z.to(features.dtype)], dim=-1))
+        out = out.view(batch, n_samples, FUTURE_STEPS, 2)
+        mode = DecoderOutput(self.config.decoder_output)
+        if mode is DecoderOutput.POSITION:
+            return out * self.config.position_scale_m
+        elif mode is DecoderOutput.ACCELERATION:
+            # Twice-integrated accelerations from the current state (semi-implicit Euler):
+            # v_t = v_0 + dt sum_{j<=t} a_j, p_t = p_0 + dt sum_{j<=t} v_j.
+            accel = out * self.config.accel_scale_mps2
+            vel = encoding.current_vel_mps[:, None, None, :] + DT_S * torch.cumsum(accel, 2)
+            return encoding.current_pos_m[:, None, None, :] + DT_S * torch.cumsum(vel, 2)
+        else:  # pragma: no cover - exhaustive
+            raise ValueError(f"model.decoder_output: unknown mode {mode!r}")
+
+    # -- training objective ---------------------------------------------------------------
+    def elbo_loss(
+        self,
+        batch: TorchSampleBatch,
+        kl_weight: float,
+        free_bits: float,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, dict[str, Tensor]]:
+        """Negative ELBO with the KL to the inferred prior (paper eq. 2) and free bits.
+
+        Reconstruction: squared error (m^2, x and y summed) of the predicted agent's valid
+        future steps, averaged over its valid steps, then over the batch (scenes with no
+        valid future step contribute 0). KL per latent dimension averaged over the batch and
+        clamped below at ``free_bits``.
+
+        Args:
+            batch: loader batch on the model's device.
+            kl_weight: weight of the KL term.
+            free_bits: nats per latent dimension left unpenalised.
+            generator: seeds the posterior sample.
+
+        Returns:
+            The scalar loss and detached scalars ``recon_m2``, ``kl``, ``ade_m``.
+        """
+        encoding = self.encode(batch)
+        prior_mu, prior_logvar = self.prior(encoding)
+        mu_q, logvar_q = self.posterior(encoding, batch)
+        z = sample_latents(mu_q, logvar_q, 1, generator)
+        pred = self.decode(encoding, z)[:, 0].float()
+        future, valid = row_future(batch, PREDICTED_ROW)
+        w = valid.float()
+        count = w.sum(-1).clamp(min=1.0)
+        sq = ((pred - future) ** 2).sum(-1)
+        recon = (sq * w).sum(-1) / count
+        ade = ((sq + 1e-12).sqrt() * w).sum(-1) / count
+        kl_dim = kl_diag_gaussians(mu_q.float(), logvar_q.float(), prior_mu.float(),
+                                   prior_logvar.float())
+        kl_free = torch.clamp(kl_dim.mean(0), min=free_bits).sum()
+        loss = recon.mean() + kl_weight * kl_free
+        return loss, {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach(),
+                      "ade_m": ade.mean().detach()}
