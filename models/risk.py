@@ -177,3 +177,33 @@ def compute_risk(
         return entropic_risk(costs, sigma, weights)
     else:
         raise ValueError(f"measure: unknown risk measure {measure!r}")
+
+
+def cvar_from_sorted(sorted_costs: Tensor, sigma: Tensor) -> Tensor:
+    """Hong et al. CVaR of equally weighted samples already sorted ascending.
+
+    Equal to ``cvar(sorted_costs, sigma)`` (tested), without sorting: VaR = c_k with
+    k = #{i : (i + 1) / N < sigma}, CVaR = VaR + sum_{i >= k}(c_i - VaR) / (N (1 - sigma));
+    sigma > 1 - eps gives the maximum. Algorithm 1 keeps the frozen CVAE's K1 costs per
+    scene sorted (``models.algorithm1``), so the reference risk at any sigma is a gather and
+    a suffix sum.
+
+    Args:
+        sorted_costs: (B, N) costs sorted ascending along the last axis.
+        sigma: (B,) risk levels in [0, 1], on the device of ``sorted_costs``.
+
+    Returns:
+        (B,) CVaR.
+    """
+    n = sorted_costs.shape[-1]
+    cum_w = torch.arange(1, n + 1, dtype=sorted_costs.dtype, device=sorted_costs.device) / n
+    var_idx = (cum_w.unsqueeze(0) < (sigma.unsqueeze(-1) - _CUMSUM_TOL)).sum(-1)
+    var_idx = var_idx.clamp(max=n - 1).unsqueeze(-1)
+    suffix = torch.flip(torch.cumsum(torch.flip(sorted_costs, [-1]), -1), [-1])
+    value_at_risk = torch.gather(sorted_costs, -1, var_idx).squeeze(-1)
+    tail_sum = torch.gather(suffix, -1, var_idx).squeeze(-1)
+    count = (n - var_idx.squeeze(-1)).to(sorted_costs.dtype)
+    near_one = sigma > 1.0 - CVAR_MAX_EPS
+    denom = torch.where(near_one, torch.ones_like(sigma), 1.0 - sigma)
+    estimate = value_at_risk + (tail_sum - count * value_at_risk) / (n * denom)
+    return torch.where(near_one, sorted_costs[:, -1], estimate)

@@ -8,15 +8,14 @@ import torch
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.config import BiaserTrainConfig, ModelConfig
 from models.didactic.cvae import DidacticCVAE
-from models.didactic.gaussian import (
+from models.didactic.predictor import CVAEPredictor
+from models.latent.gaussian import (
     kl_diag_gaussians,
     sample_diag_gaussian,
     sample_diag_gaussian_rqmc,
 )
-from models.didactic.networks import count_parameters
-from models.didactic.predictor import CVAEPredictor
-from models.didactic.risk_cache import cvar_from_sorted
-from models.risk import cvar
+from models.latent.networks import count_parameters
+from models.risk import cvar, cvar_from_sorted
 
 
 def _past(batch: int, seed: int = 0) -> torch.Tensor:

@@ -14,7 +14,7 @@ from torch import Tensor, nn
 
 from models.didactic.config import ModelConfig
 from models.didactic.cvae import Context
-from models.didactic.networks import GaussianEncoder
+from models.latent.networks import GaussianEncoder
 
 
 class BiasedEncoder(nn.Module):

@@ -18,8 +18,8 @@ import torch
 from torch import Tensor, nn
 
 from models.didactic.config import ModelConfig
-from models.didactic.gaussian import kl_diag_gaussians, sample_diag_gaussian
-from models.didactic.networks import MLP, GaussianEncoder
+from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
+from models.latent.networks import MLP, GaussianEncoder
 
 
 @dataclass

@@ -15,13 +15,13 @@ from typing import Any
 import torch
 
 from models.cost import TTCCostConfig
+from models.didactic.adapter import sorted_unbiased_costs
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData
-from models.didactic.gaussian import sample_diag_gaussian
-from models.didactic.risk_cache import cvar_from_sorted, unbiased_sorted_costs
 from models.didactic.scene_cost import forecast_costs
-from models.risk import cvar
+from models.latent.gaussian import sample_diag_gaussian
+from models.risk import cvar, cvar_from_sorted
 
 
 def _save(fig: Any, path: Path) -> None:
@@ -128,9 +128,9 @@ def plot_risk_vs_samples(
     """
     plt = _pyplot()
     g = torch.Generator().manual_seed(seed)
-    reference = unbiased_sorted_costs(cvae, data, reference_samples, cost_config, g,
+    reference = sorted_unbiased_costs(cvae, data, reference_samples, cost_config, g,
                                       progress=False)
-    unbiased = unbiased_sorted_costs(cvae, data, max_samples, cost_config, g, progress=False,
+    unbiased = sorted_unbiased_costs(cvae, data, max_samples, cost_config, g, progress=False,
                                      batch_size=64)
     # The sorted order is irrelevant for the first-n estimators only if it is random: undo it.
     perm = torch.argsort(torch.rand(unbiased.shape, generator=g), dim=-1)

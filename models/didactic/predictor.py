@@ -16,7 +16,7 @@ from torch import Tensor
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.checkpoints import load_biaser, load_cvae
 from models.didactic.cvae import DidacticCVAE
-from models.didactic.gaussian import sample_diag_gaussian
+from models.latent.gaussian import sample_diag_gaussian
 from models.training.checkpoint import BEST_NAME, check_config
 
 

@@ -20,12 +20,11 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
+from models.didactic.adapter import sorted_unbiased_costs
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.config import DidacticPreset
 from models.didactic.cvae import Context, DidacticCVAE
 from models.didactic.data import TrajectoryData
-from models.didactic.gaussian import sample_diag_gaussian
-from models.didactic.risk_cache import cvar_from_sorted, unbiased_sorted_costs
 from models.didactic.scene_cost import forecast_costs
 from models.didactic.train_biaser import cost_config_of
 from models.evaluation import (
@@ -35,6 +34,8 @@ from models.evaluation import (
     compute_risk_error,
     mean_and_stderr,
 )
+from models.latent.gaussian import sample_diag_gaussian
+from models.risk import cvar_from_sorted
 from models.training.config_io import write_json_atomic, write_text_atomic
 
 COLUMNS = ("min_fde", "fde", "risk_error", "risk_abs_error")
@@ -103,7 +104,7 @@ def evaluate_table3(
     cfg = preset.eval
     cost_cfg = cost_config_of(preset)
     generator = torch.Generator().manual_seed(cfg.seed)
-    reference = unbiased_sorted_costs(cvae, data, cfg.reference_samples, cost_cfg, generator,
+    reference = sorted_unbiased_costs(cvae, data, cfg.reference_samples, cost_cfg, generator,
                                       progress=progress, desc="reference costs")
     per_model: dict[str, dict[str, list[Tensor]]] = {}
     keys = ["unbiased"] + [f"{s:g}" for s in cfg.sigmas]

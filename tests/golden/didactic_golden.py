@@ -59,6 +59,7 @@ def _floats(t: torch.Tensor) -> list[Any]:
 
 def network_values() -> dict[str, Any]:
     """Outputs of the seeded didactic networks on the committed input."""
+    from models.didactic.adapter import SceneBatch
     from models.didactic.biased_encoder import BiasedEncoder
     from models.didactic.config import BiaserTrainConfig, ModelConfig
     from models.didactic.cvae import DidacticCVAE
@@ -116,7 +117,7 @@ def network_values() -> dict[str, Any]:
             last.weight.copy_(0.1 * torch.randn(last.weight.shape, generator=gen))
             last.bias.copy_(0.1 * torch.randn(last.bias.shape, generator=gen))
         out[f"k1_sorted_costs_{sampling}"] = _floats(task.train_costs)
-        loss, parts = task.train_step(torch.arange(INPUT_SCENES), 2,
+        loss, parts = task.train_step(SceneBatch.take(data, torch.arange(INPUT_SCENES)), 2,
                                       torch.Generator().manual_seed(11))
         loss.backward()
         grad = task.biaser.encoder.mlp[0].weight.grad

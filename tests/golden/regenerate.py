@@ -12,9 +12,9 @@ import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from didactic_golden import GOLDEN_PATH, INPUT_PATH, compute_all, make_input  # noqa: E402
+from tests.golden.didactic_golden import GOLDEN_PATH, INPUT_PATH, compute_all, make_input  # noqa: E402
 
 
 def main(argv: list[str]) -> None:

@@ -12,7 +12,8 @@ from typing import Any
 
 import pytest
 import torch
-from golden.didactic_golden import GOLDEN_PATH, network_values, table3_tiny_values
+
+from tests.golden.didactic_golden import GOLDEN_PATH, network_values, table3_tiny_values
 
 TOL = 1e-6
 

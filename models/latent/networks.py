@@ -1,4 +1,4 @@
-"""MLP building blocks of the didactic CVAE (paper supplement, "Model architecture")."""
+"""MLP building blocks (paper supplement, "Model architecture"), shared by the model families."""
 
 from __future__ import annotations
 

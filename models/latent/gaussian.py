@@ -1,11 +1,33 @@
-"""Diagonal Gaussian helpers shared by the CVAE and the biased encoder."""
+"""Diagonal Gaussian helpers shared by every CVAE and biased encoder (paper section 4).
+
+Samplers draw their noise with the given ``torch.Generator`` (on the generator's device,
+CPU by default) and move it to the device of ``mu``, so one seeded CPU generator gives the
+same latents whatever device the model runs on. Noise is drawn in float32 (or float64 for
+float64 means), also when ``mu`` comes out of a bf16 autocast region.
+"""
 
 from __future__ import annotations
 
 import math
+from enum import Enum
 
 import torch
 from torch import Tensor
+
+
+class LatentSampling(str, Enum):
+    """How latent samples are drawn: i.i.d. Gaussian (the paper) or randomised Sobol points."""
+
+    IID = "iid"
+    RQMC = "rqmc"
+
+
+def _noise_dtype(mu: Tensor) -> torch.dtype:
+    return mu.dtype if mu.dtype in (torch.float32, torch.float64) else torch.float32
+
+
+def _noise_device(generator: torch.Generator | None, mu: Tensor) -> torch.device:
+    return generator.device if generator is not None else mu.device
 
 
 def kl_diag_gaussians(mu_q: Tensor, logvar_q: Tensor, mu_p: Tensor, logvar_p: Tensor) -> Tensor:
@@ -39,9 +61,9 @@ def sample_diag_gaussian(
     Returns:
         (B, n_samples, D), differentiable in mu and logvar.
     """
-    eps = torch.randn(
-        (mu.shape[0], n_samples, mu.shape[-1]), generator=generator, dtype=mu.dtype
-    )
+    eps = torch.randn((mu.shape[0], n_samples, mu.shape[-1]), generator=generator,
+                      dtype=_noise_dtype(mu), device=_noise_device(generator, mu))
+    eps = eps.to(mu.device)
     return mu.unsqueeze(1) + torch.exp(0.5 * logvar).unsqueeze(1) * eps
 
 
@@ -66,9 +88,31 @@ def sample_diag_gaussian_rqmc(
         (B, n_samples, D), differentiable in mu and logvar.
     """
     batch, dim = mu.shape
-    seed = int(torch.randint(0, 2**31 - 1, (1,), generator=generator))
+    device = _noise_device(generator, mu)
+    seed = int(torch.randint(0, 2**31 - 1, (1,), generator=generator, device=device))
     points = torch.quasirandom.SobolEngine(dim, scramble=True, seed=seed).draw(n_samples)
-    shift = torch.rand((batch, 1, dim), generator=generator)
-    u = torch.remainder(points.to(mu.dtype).unsqueeze(0) + shift, 1.0).clamp(1e-6, 1 - 1e-6)
-    eps = math.sqrt(2.0) * torch.erfinv(2.0 * u - 1.0)
+    shift = torch.rand((batch, 1, dim), generator=generator, device=device)
+    u = torch.remainder(points.to(device=device, dtype=_noise_dtype(mu)).unsqueeze(0) + shift,
+                        1.0).clamp(1e-6, 1 - 1e-6)
+    eps = (math.sqrt(2.0) * torch.erfinv(2.0 * u - 1.0)).to(mu.device)
     return mu.unsqueeze(1) + torch.exp(0.5 * logvar).unsqueeze(1) * eps
+
+
+def draw_latents(mu: Tensor, logvar: Tensor, n_samples: int,
+                 generator: torch.Generator | None, sampling: LatentSampling) -> Tensor:
+    """Draw (B, n_samples, D) latents from N(mu, diag exp(logvar)) with the chosen sampler.
+
+    Args:
+        mu: (B, D) means.
+        logvar: (B, D) log-variances.
+        n_samples: samples per row.
+        generator: seeds the noise.
+        sampling: i.i.d. or randomised quasi-Monte-Carlo.
+    """
+    sampling = LatentSampling(sampling)
+    if sampling is LatentSampling.IID:
+        return sample_diag_gaussian(mu, logvar, n_samples, generator)
+    elif sampling is LatentSampling.RQMC:
+        return sample_diag_gaussian_rqmc(mu, logvar, n_samples, generator)
+    else:
+        raise ValueError(f"sampling: unknown latent sampling {sampling!r}")
