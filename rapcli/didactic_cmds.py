@@ -1,7 +1,8 @@
-"""Commands of the didactic CVAE area: training, Table 3, the pipeline and its figures.
+"""Commands of the forecaster area: training, evaluation, the didactic pipeline, its figures.
 
-`rap train cvae|biaser`, `rap eval`, `rap didactic`, `rap plot travel-histogram|
-risk-vs-samples|latent`.
+`rap train cvae|biaser` and `rap eval` work for every model family: the preset names its
+family and :mod:`models.registry` hands the request to that family. `rap didactic` and
+`rap plot travel-histogram|risk-vs-samples|latent` are the didactic family's own.
 
 Each command converts its arguments and calls one library function; torch and matplotlib
 are imported inside the functions so that `rap --help` stays fast.
@@ -9,6 +10,7 @@ are imported inside the functions so that `rap --help` stays fast.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -18,34 +20,39 @@ from rapcli.apps import app, plot_app, train_app
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
-    from models.didactic.table3 import Table3Row
 
 PresetOpt = Annotated[
     str,
-    typer.Option(help="Preset name (didactic, didactic-reference, didactic-tiny) or a JSON path."),
+    typer.Option(help="Preset name (e.g. didactic, didactic-tiny; its file names the model "
+                      "family) or a JSON path."),
 ]
 CvaeOpt = Annotated[Path, typer.Option(help="Folder written by `rap train cvae`.")]
 BiaserOpt = Annotated[Path, typer.Option(help="Folder written by `rap train biaser`.")]
 ProgressOpt = Annotated[bool, typer.Option(help="Show progress bars.")]
+DataOpt = Annotated[Path | None, typer.Option(help="Training data (a shard folder; families "
+                                                   "with their own data refuse it).")]
+ValDataOpt = Annotated[Path | None, typer.Option(help="Validation data (a shard folder).")]
+ResumeOpt = Annotated[bool, typer.Option(help="Continue OUT/last.pt (same config).")]
 
 
-def _load(preset: str, **overrides: int | None) -> DidacticPreset:
-    """Load a preset and apply ``section__field`` overrides that are not None."""
-    import dataclasses
+def _load_any(preset: str) -> Any:
+    """Load a preset of any family through the registry (one-line error on --preset)."""
+    from models.registry import load_preset
 
+    try:
+        return load_preset(preset)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--preset") from exc
+
+
+def _load(preset: str) -> DidacticPreset:
+    """Load a didactic preset (commands that only the didactic family has)."""
     from models.didactic.presets import load_preset
 
     try:
-        resolved = load_preset(preset)
+        return load_preset(preset)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--preset") from exc
-    for key, value in overrides.items():
-        if value is None:
-            continue
-        section, name = key.split("__")
-        sub = dataclasses.replace(getattr(resolved, section), **{name: value})
-        resolved = dataclasses.replace(resolved, **{section: sub})
-    return resolved
 
 
 def _fail(exc: Exception) -> None:
@@ -53,27 +60,43 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(code=2)
 
 
+def _run(call: Callable[[], Any]) -> Any:
+    """Run a family entry point; option and checkpoint errors become one line, exit 2."""
+    from models.registry import OptionError
+    from models.training.checkpoint import CheckpointError
+
+    try:
+        return call()
+    except OptionError as exc:
+        raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
+    except CheckpointError as exc:
+        _fail(exc)
+
+
+def _echo_training(summary: Any) -> None:
+    typer.echo(f"best epoch {summary.best_epoch}: {summary.metric} {summary.value:.4f} -> "
+               f"{summary.checkpoint}")
+
+
 @train_app.command("cvae")
 def train_cvae_cmd(
     out: Annotated[Path, typer.Option(help="Output folder (last.pt, best.pt, config.json, "
                                            "metrics.jsonl/csv).")],
     preset: PresetOpt = "didactic",
-    resume: Annotated[bool, typer.Option(help="Continue OUT/last.pt (same config).")] = False,
-    epochs: Annotated[int | None, typer.Option(help="Override cvae.epochs (e.g. to extend "
-                                                    "a resumed run).")] = None,
+    resume: ResumeOpt = False,
+    epochs: Annotated[int | None, typer.Option(help="Override the CVAE epochs (e.g. to "
+                                                    "extend a resumed run).")] = None,
+    data: DataOpt = None,
+    val_data: ValDataOpt = None,
     progress: ProgressOpt = True,
 ) -> None:
-    """Train the didactic CVAE on the ELBO with the KL to the inferred prior (phase 1)."""
-    from models.didactic.train_cvae import train_cvae
-    from models.training.checkpoint import CheckpointError
+    """Train the CVAE on the ELBO with the KL to the inferred prior (phase 1)."""
+    from models.registry import TrainCVAERequest, family_of
 
-    resolved = _load(preset, cvae__epochs=epochs)
-    try:
-        result = train_cvae(resolved, out, resume=resume, progress=progress)
-    except CheckpointError as exc:
-        _fail(exc)
-    typer.echo(f"best epoch {result.best_epoch}: val minFDE {result.best_value:.4f} -> "
-               f"{out / 'best.pt'}")
+    resolved = _load_any(preset)
+    request = TrainCVAERequest(out=out, resume=resume, epochs=epochs, data=data,
+                               val_data=val_data, progress=progress)
+    _echo_training(_run(lambda: family_of(resolved).train_cvae(resolved, request)))
 
 
 @train_app.command("biaser")
@@ -81,34 +104,33 @@ def train_biaser_cmd(
     cvae: CvaeOpt,
     out: Annotated[Path, typer.Option(help="Output folder of the biased encoder.")],
     preset: PresetOpt = "didactic",
-    resume: Annotated[bool, typer.Option(help="Continue OUT/last.pt (same config).")] = False,
-    epochs: Annotated[int | None, typer.Option(help="Override biaser.epochs.")] = None,
+    resume: ResumeOpt = False,
+    epochs: Annotated[int | None, typer.Option(help="Override the biaser epochs.")] = None,
+    data: DataOpt = None,
+    val_data: ValDataOpt = None,
+    condition_on_ego_plan: Annotated[bool, typer.Option(
+        help="Condition the biased encoder on the ego's future plan (WOMD).")] = False,
     progress: ProgressOpt = True,
 ) -> None:
     """Train the risk-biased encoder by Algorithm 1 on a frozen CVAE (phase 2)."""
-    from models.didactic.train_biaser import train_biaser
-    from models.training.checkpoint import CheckpointError
+    from models.registry import TrainBiaserRequest, family_of
 
-    resolved = _load(preset, biaser__epochs=epochs)
-    try:
-        result = train_biaser(resolved, cvae, out, resume=resume, progress=progress)
-    except CheckpointError as exc:
-        _fail(exc)
-    typer.echo(f"best epoch {result.best_epoch}: val risk |error| {result.best_value:.4f} -> "
-               f"{out / 'best.pt'}")
+    resolved = _load_any(preset)
+    request = TrainBiaserRequest(cvae=cvae, out=out, resume=resume, epochs=epochs, data=data,
+                                 val_data=val_data, condition_on_ego_plan=condition_on_ego_plan,
+                                 progress=progress)
+    _echo_training(_run(lambda: family_of(resolved).train_biaser(resolved, request)))
 
 
-def _print_table(rows: list[Table3Row], resolved: DidacticPreset, title: str) -> None:
+def _print_table(title: str, columns: list[str], rows: list[list[str]]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from models.didactic.table3 import _cells, header
-
     table = Table(title=title)
-    for name in header(resolved):
+    for name in columns:
         table.add_column(name)
     for row in rows:
-        table.add_row(*_cells(row))
+        table.add_row(*row)
     Console().print(table)
 
 
@@ -116,7 +138,8 @@ def _print_table(rows: list[Table3Row], resolved: DidacticPreset, title: str) ->
 def eval_cmd(
     cvae: CvaeOpt,
     biaser: BiaserOpt,
-    out: Annotated[Path, typer.Option(help="Output folder (table3.csv/json/md, config.json).")],
+    out: Annotated[Path, typer.Option(help="Output folder (table CSV/JSON/Markdown, "
+                                           "config.json).")],
     sigma: Annotated[
         list[float] | None,
         typer.Option("--sigma", help="Risk levels of the RAP rows, space separated after one "
@@ -124,30 +147,28 @@ def eval_cmd(
     ] = None,
     more_sigmas: Annotated[list[float] | None, typer.Argument(hidden=True)] = None,
     preset: PresetOpt = "didactic",
+    data: Annotated[Path | None, typer.Option(help="Evaluation data (a shard folder).")] = None,
     val_size: Annotated[int | None, typer.Option(help="Evaluate the first N validation "
                                                       "scenes only.")] = None,
+    reference_samples: Annotated[int | None, typer.Option(
+        help="Unbiased samples of the reference risk (default: the preset's).")] = None,
+    futures: Annotated[Path | None, typer.Option(
+        help="Re-simulated true futures (`rap synth`), for the columns against truth.")] = None,
+    plot: Annotated[bool, typer.Option(help="Also draw risk error vs number of "
+                                            "samples.")] = False,
     progress: ProgressOpt = True,
 ) -> None:
-    """Table 3: minFDE(16), FDE(1), risk error(4) and |error|(4) on the validation set."""
-    import dataclasses
+    """Write the results table (Table 3 didactic, Table 2 WOMD) of a trained CVAE and biaser."""
+    from models.registry import EvalRequest, family_of
 
-    from models.didactic.table3 import run_table3
-    from models.training.checkpoint import CheckpointError
-
-    resolved = _load(preset, eval__val_size=val_size)
-    sigmas = list(sigma or []) + list(more_sigmas or [])
-    if sigmas:
-        try:
-            resolved = dataclasses.replace(
-                resolved, eval=dataclasses.replace(resolved.eval, sigmas=tuple(sigmas)))
-        except ValueError as exc:
-            raise typer.BadParameter(str(exc), param_hint="--sigma") from exc
-    try:
-        rows, paths = run_table3(resolved, cvae, biaser, out, progress=progress)
-    except CheckpointError as exc:
-        _fail(exc)
-    _print_table(rows, resolved, f"Table 3 ({rows[0].min_fde.n} validation scenes)")
-    for path in paths:
+    resolved = _load_any(preset)
+    request = EvalRequest(cvae=cvae, biaser=biaser, out=out,
+                          sigmas=tuple(list(sigma or []) + list(more_sigmas or [])), data=data,
+                          val_size=val_size, reference_samples=reference_samples,
+                          futures=futures, plot=plot, progress=progress)
+    summary = _run(lambda: family_of(resolved).evaluate(resolved, request))
+    _print_table(summary.title, summary.columns, summary.rows)
+    for path in summary.paths:
         typer.echo(f"wrote {path}")
 
 
@@ -171,7 +192,9 @@ def didactic_cmd(
         rows, timings = run_pipeline(resolved, out, progress=progress)
     except CheckpointError as exc:
         _fail(exc)
-    _print_table(rows, resolved, f"Table 3, preset {resolved.name}")
+    from models.didactic.table3 import cells, header
+
+    _print_table(f"Table 3, preset {resolved.name}", header(resolved), [cells(r) for r in rows])
     typer.echo("timings (s): " + ", ".join(f"{k}={v}" for k, v in timings.items()
                                            if k.endswith("_s")))
 

@@ -1,7 +1,7 @@
 """Config dataclasses of the didactic CVAE, its two training phases and its evaluation.
 
 Every field is validated in ``__post_init__`` with an error that names the field and value.
-Presets are JSON files in ``models/presets/`` (see :mod:`models.didactic.presets`).
+Presets are JSON files in ``models/didactic/presets/`` (see :mod:`models.didactic.presets`).
 """
 
 from __future__ import annotations
@@ -314,6 +314,7 @@ class DidacticPreset:
     """Everything the didactic pipeline needs, as loaded from a preset JSON file.
 
     Attributes:
+        family: the model family, always "didactic" (:mod:`models.registry`).
         name: preset name (file stem).
         description: one line shown by ``--help`` and in the docs.
         data: data sets.
@@ -325,6 +326,7 @@ class DidacticPreset:
         torch_threads: intra-op threads (this machine has 2 shared cores).
     """
 
+    family: str = "didactic"
     name: str = "didactic"
     description: str = ""
     data: DataConfig = field(default_factory=DataConfig)
@@ -336,6 +338,8 @@ class DidacticPreset:
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
+        if self.family != "didactic":
+            raise ValueError(f"family must be 'didactic' for a DidacticPreset, got {self.family!r}")
         if not self.name:
             raise ValueError("name must be a non-empty string")
         if self.torch_threads < 1:

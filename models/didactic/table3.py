@@ -63,7 +63,8 @@ class Table3Row:
         return out
 
 
-def _cells(row: Table3Row) -> list[str]:
+def cells(row: Table3Row) -> list[str]:
+    """Format the cells of one row (model, sigma, then the four columns)."""
     sigma = "-" if row.sigma is None else f"{row.sigma:g}"
     vals = [getattr(row, c) for c in COLUMNS]
     return [row.model, sigma] + ["-" if v is None else v.format() for v in vals]
@@ -80,7 +81,7 @@ def to_markdown(rows: list[Table3Row], preset: DidacticPreset) -> str:
     """Render the table as GitHub Markdown."""
     head = header(preset)
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
+    lines += ["| " + " | ".join(cells(r)) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
