@@ -17,7 +17,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from models.didactic.networks import MLP, GaussianEncoder
+from models.latent.networks import MLP, GaussianEncoder
 from models.womd.config import FUTURE_STEPS, PAST_STEPS, WomdModelConfig
 from models.womd.encoders import SceneEncoding
 from models.womd.features import (

@@ -199,6 +199,10 @@ class WomdBiaserTrainConfig:
         val_max_batches: validation batches per epoch (None: all).
         condition_on_ego_plan: the biased encoder also sees the ego's future (ground truth
             in training and evaluation: the plan), not only its past (paper: past only).
+        latent_sampling: how the K1 and K2 latents are drawn in training: "rqmc"
+            (randomised Sobol points, lower variance of r and r_hat) or "iid".
+        selection: what picks ``best.pt``: "mean_abs_error" (per-scene |risk error(4)|
+            averaged over scenes and ``val_sigmas``) or "max_abs_mean_error".
         seed: seeds initialisation, the stream order, sigma and latent noise.
     """
 
@@ -221,6 +225,8 @@ class WomdBiaserTrainConfig:
     val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.95)
     val_max_batches: int | None = None
     condition_on_ego_plan: bool = False
+    latent_sampling: str = "rqmc"
+    selection: str = "mean_abs_error"
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -242,6 +248,12 @@ class WomdBiaserTrainConfig:
                              f"got {self.val_sigmas!r}")
         if self.val_max_batches is not None:
             _positive_int("biaser.val_max_batches", self.val_max_batches)
+        if self.latent_sampling not in ("rqmc", "iid"):
+            raise ValueError(f"biaser.latent_sampling must be 'rqmc' or 'iid', "
+                             f"got {self.latent_sampling!r}")
+        if self.selection not in ("mean_abs_error", "max_abs_mean_error"):
+            raise ValueError(f"biaser.selection must be 'mean_abs_error' or "
+                             f"'max_abs_mean_error', got {self.selection!r}")
         if not isinstance(self.condition_on_ego_plan, bool):
             raise ValueError(f"biaser.condition_on_ego_plan must be true or false, "
                              f"got {self.condition_on_ego_plan!r}")

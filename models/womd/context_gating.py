@@ -21,7 +21,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from models.didactic.networks import MLP
+from models.latent.networks import MLP
 
 NEG_FILL = -1e4
 """Fill for masked entries before a max pool (finite, so an all-padding set gives 0 below)."""

@@ -10,36 +10,12 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from models.didactic.gaussian import kl_diag_gaussians
-from models.didactic.networks import MLP, GaussianEncoder
+from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
+from models.latent.networks import MLP, GaussianEncoder
 from models.womd.config import DT_S, FUTURE_STEPS, DecoderOutput, WomdModelConfig
 from models.womd.encoders import SceneEncoder, SceneEncoding
 from models.womd.features import FUTURE_FEATURES, future_features, row_future, scene_inputs
 from preprocess.data.loader import PREDICTED_ROW, TorchSampleBatch
-
-
-def sample_latents(
-    mu: Tensor, logvar: Tensor, n_samples: int, generator: torch.Generator | None = None
-) -> Tensor:
-    """Reparameterised samples z = mu + exp(logvar / 2) eps on the device of ``mu``.
-
-    The noise is drawn on the generator's device (CPU generators stay usable with CUDA
-    models, and a seeded run gives the same noise on any device).
-
-    Args:
-        mu: (B, D) means.
-        logvar: (B, D) log-variances.
-        n_samples: S.
-        generator: seeds eps.
-
-    Returns:
-        (B, S, D), differentiable in mu and logvar.
-    """
-    gen_device = generator.device if generator is not None else mu.device
-    eps = torch.randn((mu.shape[0], n_samples, mu.shape[-1]), generator=generator,
-                      device=gen_device, dtype=torch.float32).to(device=mu.device,
-                                                                  dtype=mu.dtype)
-    return mu.unsqueeze(1) + torch.exp(0.5 * logvar).unsqueeze(1) * eps
 
 
 class WomdCVAE(nn.Module):
@@ -137,7 +113,7 @@ class WomdCVAE(nn.Module):
         encoding = self.encode(batch)
         prior_mu, prior_logvar = self.prior(encoding)
         mu_q, logvar_q = self.posterior(encoding, batch)
-        z = sample_latents(mu_q, logvar_q, 1, generator)
+        z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
         pred = self.decode(encoding, z)[:, 0].float()
         future, valid = row_future(batch, PREDICTED_ROW)
         w = valid.float()

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from models.didactic.networks import MLP
+from models.latent.networks import MLP
 from models.womd.config import NUM_AGENT_TYPES, WomdModelConfig
 from models.womd.context_gating import MultiContextGating, masked_max_pool
 from models.womd.features import (

@@ -15,13 +15,14 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from models.latent.gaussian import sample_diag_gaussian
 from models.training.checkpoint import BEST_NAME, CheckpointError, ConfigMismatchError, check_config
 from models.training.distributed import pick_device
 from models.womd.adapter import WomdAdapter, WomdContext
 from models.womd.biased_encoder import WomdBiasedEncoder
 from models.womd.checkpoints import load_womd_biaser, load_womd_cvae
 from models.womd.config import WomdPreset
-from models.womd.cvae import WomdCVAE, sample_latents
+from models.womd.cvae import WomdCVAE
 from models.womd.presets import preset_from_dict
 from models.womd.scene_cost import womd_cost_config
 from models.womd.train_cvae import RUN_FIELDS
@@ -135,7 +136,7 @@ class WomdForecaster:
             if bool(((sig < 0) | (sig > 1)).any()):
                 raise ValueError(f"sigma must lie in [0, 1], got {sigma!r}")
             mu, logvar = self.adapter.biased(ctx, _indexed(batch), sig.to(self.device))
-        z = sample_latents(mu, logvar, num_samples, gen)
+        z = sample_diag_gaussian(mu, logvar, num_samples, gen)
         return self.adapter.decode(ctx, z)
 
     @torch.no_grad()

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from models.training.config_io import dataclass_from_dict
-from models.womd.config import WomdPreset
+from models.womd.config import FAMILY, WomdPreset
 
 PRESETS_DIR = Path(__file__).resolve().parent / "presets"
 
@@ -52,4 +52,7 @@ def load_preset(name_or_path: str) -> WomdPreset:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}") from exc
+    if not isinstance(data, dict) or data.get("family", FAMILY) != FAMILY:
+        found = data.get("family") if isinstance(data, dict) else None
+        raise ValueError(f"{path}: a {found!r} preset, not a {FAMILY!r} one")
     return preset_from_dict(data, str(path))

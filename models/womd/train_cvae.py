@@ -20,6 +20,8 @@ from torch import Tensor, nn
 
 from models.cost import TTCCostConfig
 from models.evaluation import compute_fde, compute_min_fde
+from models.latent.gaussian import sample_diag_gaussian
+from models.training.checkpoint import LAST_NAME, CheckpointError
 from models.training.config_io import to_jsonable
 from models.training.distributed import (
     DistContext,
@@ -36,7 +38,7 @@ from models.training.trainer import (
     seeded_setup,
 )
 from models.womd.config import FAMILY, WomdPreset
-from models.womd.cvae import WomdCVAE, sample_latents
+from models.womd.cvae import WomdCVAE
 from models.womd.features import row_future
 from models.womd.scene_cost import womd_cost_config
 from preprocess.data.loader import PREDICTED_ROW, RoleAssignment, TorchSampleBatch
@@ -83,6 +85,21 @@ def rank_batch_size(batch_size: int, ctx: DistContext, field: str) -> int:
         raise ValueError(f"{field} {batch_size} does not split over {ctx.world_size} "
                          "processes; choose a multiple of the process count")
     return batch_size // ctx.world_size
+
+
+def check_out_dir(out_dir: Path, resume: bool) -> None:
+    """Refuse early (before any cache or file is written) what the trainer would refuse.
+
+    Raises:
+        CheckpointError: ``--out`` holds a checkpoint and ``resume`` is False, or ``resume``
+            is True and it holds none.
+    """
+    last = out_dir / LAST_NAME
+    if last.exists() and not resume:
+        raise CheckpointError(f"{last}: a checkpoint already exists; pass --resume to continue "
+                              "it or choose another --out directory")
+    if resume and not last.is_file():
+        raise CheckpointError(f"{last}: checkpoint not found, nothing to --resume")
 
 
 class ElboLoss(nn.Module):
@@ -135,7 +152,7 @@ def forecast_metrics(cvae: WomdCVAE, batches: Iterator[IndexedBatch], n_samples:
         batch = indexed.batch.to(device)
         encoding = cvae.encode(batch)
         mu, logvar = cvae.prior(encoding)
-        samples = cvae.decode(encoding, sample_latents(mu, logvar, n_samples, generator))
+        samples = cvae.decode(encoding, sample_diag_gaussian(mu, logvar, n_samples, generator))
         future, valid = row_future(batch, PREDICTED_ROW)
         keep = valid[:, -1]
         if bool(keep.any()):
@@ -245,6 +262,7 @@ def train_womd_cvae(
         progress: progress bars (rank 0 only).
         device: force a device (default: CUDA when available, else the CPU).
     """
+    check_out_dir(Path(out_dir), resume)
     ctx = setup_distributed(device)
     cfg = preset.cvae
     cost = womd_cost_config(preset.cost)

@@ -29,7 +29,7 @@ def test_preset_errors_name_the_field(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"bad.json.*model.width must be an integer >= 1, got 0"):
         load_preset(str(bad))
     bad.write_text('{"name": "x", "family": "didactic"}')
-    with pytest.raises(ValueError, match="family must be 'womd'"):
+    with pytest.raises(ValueError, match="a 'didactic' preset, not a 'womd' one"):
         load_preset(str(bad))
 
 

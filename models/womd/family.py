@@ -1,0 +1,100 @@
+"""The WOMD family's entry points for :mod:`models.registry` (``FAMILY``).
+
+``rap train cvae|biaser --preset womd-...`` call these with the family-independent requests;
+WOMD trains on shard folders, so ``--data`` and ``--val-data`` are required here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+from models.registry import (
+    EvalRequest,
+    EvalSummary,
+    OptionError,
+    TrainBiaserRequest,
+    TrainCVAERequest,
+    TrainSummary,
+)
+from models.womd.config import WomdPreset
+
+
+def _require(value: Path | None, option: str) -> Path:
+    if value is None:
+        raise OptionError(option, f"{option} is required for a WOMD preset (a shard folder "
+                                  "written by `rap preprocess`)")
+    return value
+
+
+def _with(preset: WomdPreset, section: str, values: dict[str, tuple[Any, str]]) -> WomdPreset:
+    """Copy of ``preset`` with ``values`` (field -> (value or None, option)) set in ``section``.
+
+    Raises:
+        OptionError: naming the option whose value the section's validation refuses.
+    """
+    for name, (value, option) in values.items():
+        if value is None:
+            continue
+        try:
+            sub = dataclasses.replace(getattr(preset, section), **{name: value})
+        except ValueError as exc:
+            raise OptionError(option, str(exc)) from exc
+        preset = dataclasses.replace(preset, **{section: sub})
+    return preset
+
+
+class WomdFamily:
+    """The MCG-based WOMD CVAE + biased encoder (paper section 5.4)."""
+
+    name = "womd"
+    config_class = WomdPreset
+
+    def load_preset(self, path: Path, data: dict[str, Any]) -> WomdPreset:
+        """Build the preset of a parsed file (errors name the file and the field)."""
+        from models.womd.presets import preset_from_dict
+
+        return preset_from_dict(data, str(path))
+
+    def train_cvae(self, preset: WomdPreset, request: TrainCVAERequest) -> TrainSummary:
+        """Phase 1 (:func:`models.womd.train_cvae.train_womd_cvae`)."""
+        from models.womd.train_cvae import train_womd_cvae
+
+        data = _require(request.data, "--data")
+        val = _require(request.val_data, "--val-data")
+        resolved = _with(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
+        result = train_womd_cvae(resolved, data, val, request.out, resume=request.resume,
+                                 progress=request.progress)
+        return TrainSummary(result.best_epoch, f"val minFDE({resolved.cvae.val_samples})",
+                            result.best_value, request.out / "best.pt")
+
+    def train_biaser(self, preset: WomdPreset, request: TrainBiaserRequest) -> TrainSummary:
+        """Phase 2 (:func:`models.womd.train_biaser.train_womd_biaser`)."""
+        from models.womd.train_biaser import train_womd_biaser
+
+        data = _require(request.data, "--data")
+        val = request.val_data if request.val_data is not None else data
+        resolved = _with(preset, "biaser", {
+            "epochs": (request.epochs, "--epochs"),
+            "condition_on_ego_plan": (True if request.condition_on_ego_plan else None,
+                                      "--condition-on-ego-plan")})
+        result = train_womd_biaser(resolved, request.cvae, data, val, request.out,
+                                   resume=request.resume, progress=request.progress)
+        return TrainSummary(result.best_epoch, "val risk |error|(4)", result.best_value,
+                            request.out / "best.pt")
+
+    def evaluate(self, preset: WomdPreset, request: EvalRequest) -> EvalSummary:
+        """Table 2 (:func:`models.womd.table2.evaluate_womd`, written by the evaluation side)."""
+        import importlib
+
+        try:
+            table2 = importlib.import_module("models.womd.table2")
+        except ImportError as exc:
+            raise OptionError("--preset", "WOMD evaluation (Table 2) is not available in this "
+                                          "build yet") from exc
+        result: EvalSummary = table2.evaluate_womd(preset, request)
+        return result
+
+
+FAMILY = WomdFamily()
