@@ -1,0 +1,5 @@
+"""`python -m rapcli ...` (what `torchrun --nproc-per-node N -m rapcli train ...` runs)."""
+
+from rapcli.main import app
+
+app()
