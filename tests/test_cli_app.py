@@ -26,7 +26,7 @@ EXPECTED = {
         "planner-time",
         "ttc-map",
     },
-    "bench": {"preprocess", "planner"},
+    "bench": {"preprocess", "planner", "train"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }

@@ -65,6 +65,11 @@ class WomdModelConfig:
         mlp_hidden: hidden size of every MLP module (paper: 256).
         mlp_layers: hidden ReLU layers per MLP module, each followed by a linear output layer
             (the didactic family reads the paper's "3 layers" the same way).
+        element_hidden: hidden size of the per-step (agents) and per-point (map) MLPs before
+            their max pools; None = ``mlp_hidden``. These MLPs run on every point of every
+            chunk (B x M x K rows), the bulk of the memory traffic, so the CPU presets shrink
+            them first.
+        element_layers: hidden layers of those per-element MLPs; None = ``mlp_layers``.
         cg_blocks: context-gating blocks per multi-context-gating stack (paper: 3).
         latent_dim: latent size (paper: 16).
         max_agents: agent rows used (predicted, ego, then the nearest neighbours).
@@ -81,6 +86,8 @@ class WomdModelConfig:
     width: int = 128
     mlp_hidden: int = 256
     mlp_layers: int = 3
+    element_hidden: int | None = None
+    element_layers: int | None = None
     cg_blocks: int = 3
     latent_dim: int = 16
     max_agents: int = 52
@@ -97,6 +104,9 @@ class WomdModelConfig:
         for name in ("width", "mlp_hidden", "mlp_layers", "cg_blocks", "latent_dim",
                      "max_map_chunks"):
             _positive_int(f"model.{name}", getattr(self, name))
+        for name in ("element_hidden", "element_layers"):
+            if getattr(self, name) is not None:
+                _positive_int(f"model.{name}", getattr(self, name))
         _positive_int("model.max_agents", self.max_agents)
         if self.max_agents < 2:
             raise ValueError(f"model.max_agents must be >= 2 (predicted + ego), "

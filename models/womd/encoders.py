@@ -62,9 +62,10 @@ class SetElementEncoder(nn.Module):
 
     def __init__(self, element_dim: int, set_dim: int, config: WomdModelConfig) -> None:
         super().__init__()
-        self.element_mlp = MLP(element_dim, config.mlp_hidden, config.mlp_hidden,
-                               config.mlp_layers)
-        self.out_mlp = MLP(config.mlp_hidden + set_dim, config.width, config.mlp_hidden,
+        hidden = config.element_hidden or config.mlp_hidden
+        layers = config.element_layers or config.mlp_layers
+        self.element_mlp = MLP(element_dim, hidden, hidden, layers)
+        self.out_mlp = MLP(hidden + set_dim, config.width, config.mlp_hidden,
                            config.mlp_layers)
 
     def forward(self, elements: Tensor, element_mask: Tensor, set_features: Tensor) -> Tensor:

@@ -152,3 +152,21 @@ def test_a_didactic_checkpoint_is_not_a_womd_run(tmp_path: Path) -> None:
     save_checkpoint(tmp_path / "best.pt", {"config": {"phase": "cvae", "name": "didactic"}})
     with pytest.raises(CheckpointError, match=r"not a WOMD run \(family None"):
         WomdForecaster.load(tmp_path)
+
+
+def test_bench_train_prints_every_stage_and_the_ratio(womd_shards: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from rapcli.main import app
+
+    out = tmp_path / "bench.json"
+    result = CliRunner().invoke(app, ["bench", "train", "--preset", "womd-tiny", "--data",
+                                      str(womd_shards), "--repeats", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    for label in ("CVAE step", "K1 cache", "biaser step", "reference design",
+                  "ratio reference / ours", "shard stream"):
+        assert label in result.output
+    figures = json.loads(out.read_text())
+    assert figures["reference_over_ours"] > 0 and figures["cvae_samples_per_s"] > 0
+    missing = CliRunner().invoke(app, ["bench", "train", "--data", str(tmp_path / "none")])
+    assert missing.exit_code == 2 and "none: data folder not found" in missing.output
