@@ -27,7 +27,7 @@ from models.training.trainer import seeded_setup
 from models.womd.adapter import WomdAdapter, WomdContext
 from models.womd.biased_encoder import WomdBiasedEncoder
 from models.womd.config import WomdPreset
-from models.womd.cvae import WomdCVAE
+from models.womd.cvae import WomdCVAE, format_part_sizes
 from models.womd.scene_cost import womd_cost_config
 from models.womd.train_biaser import algorithm1_config
 from models.womd.train_cvae import DataArg, autocast_context
@@ -148,6 +148,8 @@ def bench_training(preset: WomdPreset, data: DataArg, repeats: int = 5, warmup: 
         "reference_biaser_samples_per_s": n / reference_s,
         "reference_over_ours": reference_s / biaser_s,
         "stream_samples_per_s": streamed / stream_s if stream_s > 0 else float("nan"),
+        "parameters": {**cvae.part_sizes(),
+                       "biased_encoder": sum(p.numel() for p in biaser.parameters())},
     }
 
 
@@ -166,6 +168,7 @@ def format_bench(result: dict[str, Any]) -> str:
         f"{r['reference_biaser_samples_per_s']:9.1f} samples/s (encoder re-run per sample)",
         f"ratio reference / ours: {r['reference_over_ours']:.2f}x",
         f"shard stream:     {r['stream_samples_per_s']:9.1f} samples/s (read, shuffle, roles)",
+        format_part_sizes(r["parameters"]),
     ])
 
 

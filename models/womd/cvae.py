@@ -18,6 +18,12 @@ from models.womd.features import FUTURE_FEATURES, future_features, row_future, s
 from preprocess.data.loader import PREDICTED_ROW, TorchSampleBatch
 
 
+def format_part_sizes(sizes: dict[str, int]) -> str:
+    """One line: parameters per part and the total, e.g. for the training log."""
+    parts = ", ".join(f"{name} {count:,}" for name, count in sizes.items())
+    return f"parameters: {parts}; total {sum(sizes.values()):,}"
+
+
 class WomdCVAE(nn.Module):
     """CVAE over the predicted agent's 80-step future given the scene, KL to the inferred prior."""
 

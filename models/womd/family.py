@@ -18,14 +18,32 @@ from models.registry import (
     TrainCVAERequest,
     TrainSummary,
 )
+from models.training.checkpoint import CheckpointError
+from models.training.trainer import NonFiniteLossError
 from models.womd.config import WomdPreset
 
 
 def _require(value: Path | None, option: str) -> Path:
+    """Check the shard folder of ``option`` (exists, holds shards of this schema).
+
+    Raises:
+        OptionError: naming the option and the path.
+    """
+    from preprocess.data.stream import list_units
+
     if value is None:
         raise OptionError(option, f"{option} is required for a WOMD preset (a shard folder "
                                   "written by `rap preprocess`)")
+    try:
+        list_units(value)
+    except ValueError as exc:  # DataSourceError, SchemaVersionError, unreadable shard
+        raise OptionError(option, str(exc)) from exc
     return value
+
+
+def _stopped(exc: Exception) -> CheckpointError:
+    """Turn a non-finite loss into the one-line error the CLI prints (exit code 2)."""
+    return CheckpointError(f"training stopped: {exc}")
 
 
 def _with(preset: WomdPreset, section: str, values: dict[str, tuple[Any, str]]) -> WomdPreset:
@@ -64,8 +82,11 @@ class WomdFamily:
         data = _require(request.data, "--data")
         val = _require(request.val_data, "--val-data")
         resolved = _with(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
-        result = train_womd_cvae(resolved, data, val, request.out, resume=request.resume,
-                                 progress=request.progress)
+        try:
+            result = train_womd_cvae(resolved, data, val, request.out, resume=request.resume,
+                                     progress=request.progress)
+        except NonFiniteLossError as exc:
+            raise _stopped(exc) from exc
         return TrainSummary(result.best_epoch, f"val minFDE({resolved.cvae.val_samples})",
                             result.best_value, request.out / "best.pt")
 
@@ -74,13 +95,16 @@ class WomdFamily:
         from models.womd.train_biaser import train_womd_biaser
 
         data = _require(request.data, "--data")
-        val = request.val_data if request.val_data is not None else data
+        val = _require(request.val_data, "--val-data") if request.val_data is not None else data
         resolved = _with(preset, "biaser", {
             "epochs": (request.epochs, "--epochs"),
             "condition_on_ego_plan": (True if request.condition_on_ego_plan else None,
                                       "--condition-on-ego-plan")})
-        result = train_womd_biaser(resolved, request.cvae, data, val, request.out,
-                                   resume=request.resume, progress=request.progress)
+        try:
+            result = train_womd_biaser(resolved, request.cvae, data, val, request.out,
+                                       resume=request.resume, progress=request.progress)
+        except NonFiniteLossError as exc:
+            raise _stopped(exc) from exc
         return TrainSummary(result.best_epoch, "val risk |error|(4)", result.best_value,
                             request.out / "best.pt")
 

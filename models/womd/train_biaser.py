@@ -13,6 +13,7 @@ and writes every file, the other ranks wait and read it.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -199,6 +200,9 @@ def train_womd_biaser(
 
     generator = seeded_setup(cfg.seed, preset.torch_threads)
     biaser = WomdBiasedEncoder(preset.model, cfg.condition_on_ego_plan).to(ctx.device)
+    if ctx.is_main:
+        count = sum(p.numel() for p in biaser.parameters())
+        print(f"biased encoder parameters: {count:,}", file=sys.stderr, flush=True)
     adapter = WomdAdapter(cvae, wrap_ddp(biaser, ctx), cost, ctx.device)
     train_costs, val_costs = cached_costs(adapter, train_cache, val, cfg, cost, checksum,
                                           ctx.device, out / K1_CACHE_NAME, ctx, progress)

@@ -11,6 +11,7 @@ DistributedDataParallel under `torchrun` (gradients averaged over ranks; rank 0 
 from __future__ import annotations
 
 import contextlib
+import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -38,7 +39,7 @@ from models.training.trainer import (
     seeded_setup,
 )
 from models.womd.config import FAMILY, WomdPreset
-from models.womd.cvae import WomdCVAE
+from models.womd.cvae import WomdCVAE, format_part_sizes
 from models.womd.features import row_future
 from models.womd.scene_cost import womd_cost_config
 from preprocess.data.loader import PREDICTED_ROW, RoleAssignment, TorchSampleBatch
@@ -270,6 +271,8 @@ def train_womd_cvae(
                               cfg.seed, data, val_data, ctx)
     generator = seeded_setup(cfg.seed, preset.torch_threads)
     task = WomdCVAETask(preset, train, val, ctx)
+    if ctx.is_main:
+        print(f"CVAE {format_part_sizes(task.cvae.part_sizes())}", file=sys.stderr, flush=True)
     trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_min_fde_{cfg.val_samples}",
                                  ("cvae.epochs", RUN_FIELDS), progress, ctx)
     resolved = cvae_resolved_config(preset, cost, data, val_data, ctx.world_size)

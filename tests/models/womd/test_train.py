@@ -170,3 +170,25 @@ def test_bench_train_prints_every_stage_and_the_ratio(womd_shards: Path, tmp_pat
     assert figures["reference_over_ours"] > 0 and figures["cvae_samples_per_s"] > 0
     missing = CliRunner().invoke(app, ["bench", "train", "--data", str(tmp_path / "none")])
     assert missing.exit_code == 2 and "none: data folder not found" in missing.output
+
+
+def test_cli_errors_are_one_line_naming_the_option(womd_shards: Path, tmp_path: Path,
+                                                   trained_pair: tuple[Path, Path]) -> None:
+    from typer.testing import CliRunner
+
+    from rapcli.main import app
+
+    runner = CliRunner(env={"COLUMNS": "400"})  # no wrapping inside Typer's error box
+    no_data = runner.invoke(app, ["train", "cvae", "--preset", "womd-tiny", "--out",
+                                  str(tmp_path / "x")])
+    assert no_data.exit_code == 2 and "--data" in no_data.output
+    missing = runner.invoke(app, ["train", "cvae", "--preset", "womd-tiny", "--data",
+                                  str(tmp_path / "gone"), "--val-data", str(womd_shards),
+                                  "--out", str(tmp_path / "x")])
+    assert missing.exit_code == 2 and "gone: data folder or shard not found" in missing.output
+    as_cvae = runner.invoke(app, ["train", "biaser", "--preset", "womd-tiny", "--cvae",
+                                  str(trained_pair[1]), "--data", str(womd_shards), "--out",
+                                  str(tmp_path / "y")])
+    assert as_cvae.exit_code == 2
+    assert "a biaser checkpoint, expected a cvae one" in as_cvae.output
+    assert "Traceback" not in as_cvae.output and not (tmp_path / "x").exists()
