@@ -180,6 +180,7 @@ class WomdCVAETask:
         self.cvae = WomdCVAE(preset.model).to(ctx.device)
         self.modules: dict[str, nn.Module] = {"cvae": self.cvae}
         self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits), ctx)
+        self._steps = train.steps_per_epoch()  # read per step by the lr schedule: cached
 
     def make_optimizer(self) -> torch.optim.Optimizer:
         """AdamW over the CVAE's parameters."""
@@ -187,12 +188,14 @@ class WomdCVAETask:
         return torch.optim.AdamW(self.cvae.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
 
     def num_batches(self) -> int:
-        """Optimiser steps per epoch (equal on every rank)."""
-        return self.train.steps_per_epoch()
+        """Optimiser steps per epoch (equal on every rank; that of the current epoch)."""
+        return self._steps
 
     def batches(self, epoch: int, generator: torch.Generator) -> Iterator[IndexedBatch]:
         """Stream this rank's batches of the epoch (order, role swaps: seed and epoch)."""
-        return stream_batches(self.train, epoch)
+        self.train.set_epoch(epoch)
+        self._steps = self.train.steps_per_epoch()
+        return stream_batches(self.train, epoch, self._steps)
 
     def train_step(self, indexed: IndexedBatch, epoch: int, generator: torch.Generator
                    ) -> tuple[Tensor, dict[str, float]]:

@@ -96,7 +96,9 @@ def _free_port() -> int:
 
 @pytest.mark.slow
 def test_two_gloo_processes_match_one_process(womd_shards: Path, tmp_path: Path) -> None:
-    mp.spawn(_worker, args=(_free_port(), str(womd_shards), str(tmp_path)), nprocs=2, join=True)
+    # fork: the children reuse the imported modules (spawn re-imports torch, ~10x slower here)
+    mp.start_processes(_worker, args=(_free_port(), str(womd_shards), str(tmp_path)), nprocs=2,
+                       join=True, start_method="fork")
     torch.set_num_threads(1)
     single_losses, single_sum = _run_steps(load_samples(womd_shards).to_torch(), [0, 1], False)
     for rank in range(2):
