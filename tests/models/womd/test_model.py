@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from models.womd.biased_encoder import WomdBiasedEncoder
 from models.womd.config import DT_S, WomdModelConfig
 from models.womd.context_gating import MultiContextGating, masked_max_pool
 from models.womd.cvae import WomdCVAE
@@ -112,3 +113,54 @@ def test_elbo_is_finite_and_invariant_to_agent_padding_beyond_max_agents(
     padded = dataclasses.replace(fixture_batch, agent_states=states)
     loss2, _ = cvae.elbo_loss(padded, 1.0, 0.01, torch.Generator().manual_seed(0))
     torch.testing.assert_close(loss2, loss)
+
+
+def _trained_like_biaser(config: WomdModelConfig, plan: bool) -> WomdBiasedEncoder:
+    torch.manual_seed(1)
+    biaser = WomdBiasedEncoder(config, condition_on_ego_plan=plan)
+    last = biaser.encoder.mlp[-1]
+    assert isinstance(last, torch.nn.Linear)
+    torch.nn.init.normal_(last.weight, std=0.5)  # as if trained: a non-zero offset
+    return biaser
+
+
+def test_biased_encoder_starts_at_the_prior_and_gives_it_at_sigma_zero(
+    fixture_batch,  # type: ignore[no-untyped-def]
+) -> None:
+    config = WomdModelConfig(width=8, mlp_hidden=8, mlp_layers=1, cg_blocks=1, latent_dim=3,
+                             max_agents=4, max_map_chunks=4)
+    cvae = WomdCVAE(config)
+    enc = cvae.encode(fixture_batch)
+    mu, logvar = cvae.prior(enc)
+    n = mu.shape[0]
+    fresh = WomdBiasedEncoder(config)
+    got = fresh(enc, mu, logvar, torch.full((n,), 0.9), fixture_batch)
+    torch.testing.assert_close(got, (mu, logvar))  # zero-initialised last layer
+    biaser = _trained_like_biaser(config, plan=False)
+    at_zero = biaser(enc, mu, logvar, torch.zeros(n), fixture_batch)
+    torch.testing.assert_close(at_zero, (mu, logvar))
+    moved = biaser(enc, mu, logvar, torch.full((n,), 0.9), fixture_batch)
+    assert not torch.allclose(moved[0], mu)
+
+
+@pytest.mark.parametrize("plan", [False, True], ids=["past-only", "with-plan"])
+def test_only_the_plan_option_lets_the_ego_future_in(
+    fixture_batch, plan: bool,  # type: ignore[no-untyped-def]
+) -> None:
+    config = WomdModelConfig(width=8, mlp_hidden=32, mlp_layers=1, cg_blocks=1, latent_dim=3,
+                             max_agents=4, max_map_chunks=4)
+    torch.manual_seed(0)
+    cvae = WomdCVAE(config)
+    enc = cvae.encode(fixture_batch)
+    mu, logvar = cvae.prior(enc)
+    sigma = torch.full((mu.shape[0],), 0.8)
+    biaser = _trained_like_biaser(config, plan)
+    states = fixture_batch.agent_states.clone()
+    states[:, 1, 11:, 0:2] += 7.0  # another ego future, same past
+    other = dataclasses.replace(fixture_batch, agent_states=states)
+    a = biaser(enc, mu, logvar, sigma, fixture_batch)[0]
+    b = biaser(enc, mu, logvar, sigma, other)[0]
+    if plan:
+        assert float((a - b).abs().max()) > 1e-3
+    else:
+        assert torch.equal(a, b)
