@@ -221,4 +221,5 @@ def train_womd_biaser(
     trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", RUN_FIELDS), progress, ctx)
     resolved = biaser_resolved_config(preset, cost, cvae_config, cvae_path, checksum, data,
                                       val_data, ctx.world_size)
-    return Trainer(trainer_cfg, task, resolved, generator).fit(resume=resume)
+    quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs
+    return Trainer(trainer_cfg, task, resolved, generator, log=quiet).fit(resume=resume)

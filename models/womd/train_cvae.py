@@ -279,4 +279,5 @@ def train_womd_cvae(
     trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_min_fde_{cfg.val_samples}",
                                  ("cvae.epochs", RUN_FIELDS), progress, ctx)
     resolved = cvae_resolved_config(preset, cost, data, val_data, ctx.world_size)
-    return Trainer(trainer_cfg, task, resolved, generator).fit(resume=resume)
+    quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs
+    return Trainer(trainer_cfg, task, resolved, generator, log=quiet).fit(resume=resume)
