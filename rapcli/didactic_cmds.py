@@ -218,9 +218,10 @@ def _figure_inputs(preset: str, cvae: Path, biaser: Path) -> tuple[Any, Any, Any
 
 
 def _write_numbers(out: Path, numbers: dict[str, Any]) -> None:
-    from models.training.config_io import write_json_atomic
+    from models.training.config_io import to_jsonable
+    from rapio.atomic import atomic_write_json
 
-    write_json_atomic(out.with_suffix(".json"), numbers)
+    atomic_write_json(out.with_suffix(".json"), to_jsonable(numbers))
     typer.echo(f"wrote {out} and {out.with_suffix('.json')}")
 
 

@@ -4,12 +4,11 @@ A sample is one episode of the training distribution: a pedestrian from `sim.ped
 a random start and heading, and a random robot trajectory from `sim.robot`, both split into
 5 past and 45 future steps in the world frame (robot at x = 0 at t = 0). Splits have the
 paper's sizes and fixed seeds. A cached file is keyed by the config hash, the seed and the size,
-written atomically (temporary name, then os.replace) and checked against its config on load.
+written atomically (``rapio.atomic``) and checked against its config on load.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, fields
 from enum import Enum
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Final
 import torch
 from torch import Tensor
 
+from rapio.atomic import atomic_path
 from sim.config import SimConfig
 from sim.pedestrian import sample_pedestrians, sample_starts
 from sim.robot import sample_robot_trajectories
@@ -124,7 +124,7 @@ def cache_path(cache_dir: Path, split: Split, config: SimConfig, seed: int, size
 
 
 def save(data: DidacticData, path: Path, config: SimConfig, seed: int) -> None:
-    """Write a dataset atomically (temporary file in the same folder, then os.replace)."""
+    """Write a dataset atomically (``rapio.atomic.atomic_path``)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
         "format_version": FORMAT_VERSION,
@@ -132,13 +132,8 @@ def save(data: DidacticData, path: Path, config: SimConfig, seed: int) -> None:
         "seed": seed,
         "tensors": data.to_dict(),
     }
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         torch.save(payload, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def load(path: Path, config: SimConfig | None = None) -> DidacticData:

@@ -7,8 +7,6 @@ the CLI beside the PNG so the docs can quote them).
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -22,18 +20,14 @@ from models.didactic.data import TrajectoryData
 from models.didactic.scene_cost import forecast_costs
 from models.latent.gaussian import sample_diag_gaussian
 from models.risk import cvar, cvar_from_sorted
+from rapio.atomic import atomic_path
 
 
 def _save(fig: Any, path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with atomic_path(path) as tmp:
+        # the temporary's name ends in .tmp: name the format
+        fig.savefig(tmp, dpi=110, bbox_inches="tight", format="png")
 
 
 def _pyplot() -> Any:

@@ -13,7 +13,7 @@ from models.didactic.table3 import Table3Row, run_table3
 from models.didactic.train_biaser import train_biaser
 from models.didactic.train_cvae import train_cvae
 from models.training.checkpoint import LAST_NAME
-from models.training.config_io import write_json_atomic
+from rapio.atomic import atomic_write_json
 
 TIMINGS_NAME = "timings.json"
 
@@ -35,7 +35,7 @@ def run_pipeline(
 
     def step(name: str, start: float) -> None:
         timings[f"{name}_s"] = round(time.perf_counter() - start, 2)
-        write_json_atomic(out_dir / TIMINGS_NAME, timings)
+        atomic_write_json(out_dir / TIMINGS_NAME, timings)
         print(f"[pipeline] {name}: {timings[f'{name}_s']:.1f} s", file=sys.stderr, flush=True)
 
     out_dir.mkdir(parents=True, exist_ok=True)

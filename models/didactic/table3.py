@@ -36,7 +36,8 @@ from models.evaluation import (
 )
 from models.latent.gaussian import sample_diag_gaussian
 from models.risk import cvar_from_sorted
-from models.training.config_io import write_json_atomic, write_text_atomic
+from models.training.config_io import to_jsonable
+from rapio.atomic import atomic_write_json, atomic_write_text
 
 COLUMNS = ("min_fde", "fde", "risk_error", "risk_abs_error")
 
@@ -163,10 +164,10 @@ def write_table3(rows: list[Table3Row], preset: DidacticPreset, out_dir: Path,
     writer.writerows(flat)
     paths = [out_dir / "table3.csv", out_dir / "table3.json", out_dir / "table3.md",
              out_dir / "config.json"]
-    write_text_atomic(paths[0], buffer.getvalue())
-    write_json_atomic(paths[1], {"columns": header(preset), "rows": flat})
-    write_text_atomic(paths[2], to_markdown(rows, preset))
-    write_json_atomic(paths[3], resolved)
+    atomic_write_text(paths[0], buffer.getvalue())
+    atomic_write_json(paths[1], to_jsonable({"columns": header(preset), "rows": flat}))
+    atomic_write_text(paths[2], to_markdown(rows, preset))
+    atomic_write_json(paths[3], to_jsonable(resolved))
     return paths
 
 
@@ -191,7 +192,6 @@ def run_table3(
     from models.didactic.checkpoints import load_biaser, load_cvae
     from models.didactic.data import head, load_splits
     from models.training.checkpoint import check_config
-    from models.training.config_io import to_jsonable
 
     torch.set_num_threads(preset.torch_threads)
     cvae, cvae_config, cvae_path = load_cvae(cvae_dir, expect_model=preset.model)

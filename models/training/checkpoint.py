@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from models.training.config_io import first_difference
+from rapio.atomic import atomic_path
 
 CHECKPOINT_FORMAT = "rap-checkpoint-v1"
 LAST_NAME = "last.pt"
@@ -41,15 +40,8 @@ class ConfigMismatchError(CheckpointError):
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """Save ``payload`` (with the format tag added) to ``path`` atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

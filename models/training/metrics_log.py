@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from models.training.config_io import write_text_atomic
+from rapio.atomic import atomic_write_text
 
 JSONL_NAME = "metrics.jsonl"
 CSV_NAME = "metrics.csv"
@@ -44,7 +44,7 @@ class MetricsLog:
 
     def _write(self) -> None:
         lines = "".join(json.dumps(row) + "\n" for row in self.rows)
-        write_text_atomic(self.out_dir / JSONL_NAME, lines)
+        atomic_write_text(self.out_dir / JSONL_NAME, lines)
         keys: list[str] = []
         for row in self.rows:
             keys += [k for k in row if k not in keys]
@@ -53,4 +53,4 @@ class MetricsLog:
         writer.writeheader()
         for row in self.rows:
             writer.writerow(row)
-        write_text_atomic(self.out_dir / CSV_NAME, buffer.getvalue())
+        atomic_write_text(self.out_dir / CSV_NAME, buffer.getvalue())

@@ -31,8 +31,9 @@ from models.training.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from models.training.config_io import write_json_atomic
+from models.training.config_io import to_jsonable
 from models.training.metrics_log import MetricsLog
+from rapio.atomic import atomic_write_json
 
 
 class Selection(str, Enum):
@@ -234,7 +235,7 @@ class Trainer:
                 "or choose another --out directory"
             )
         out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / CONFIG_NAME, self.resolved_config)
+        atomic_write_json(out / CONFIG_NAME, to_jsonable(self.resolved_config))
         if not resume:
             self.metrics.load(0)
 
