@@ -23,11 +23,11 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from models.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
 from models.risk import RiskMeasure, compute_risk
 from planning.dynamics import current_state, rollout
 from planning.predictor import Predictor
 from planning.tracking import tracking_cost
+from riskcore.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
 from sim.kinematics import future_velocity
 
 

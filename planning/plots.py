@@ -17,7 +17,7 @@ from typing import Any
 
 import torch
 
-from models.cost import TTCCostConfig, ttc_cost_per_step
+from riskcore.cost import TTCCostConfig, ttc_cost_per_step
 
 
 def _pyplot() -> Any:

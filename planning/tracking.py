@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from models.cost import finite_difference_velocity
+from riskcore.cost import finite_difference_velocity
 
 
 def tracking_cost(

@@ -10,5 +10,5 @@ python3 -m venv .venv
 .venv/bin/pip install -q -e ".[dev,tf]"
 # Lint and type checks first: they take seconds and name the line at fault.
 .venv/bin/ruff check .
-.venv/bin/mypy rapcli preprocess models sim planning synth rapio
+.venv/bin/mypy rapcli preprocess models sim planning synth rapio riskcore
 .venv/bin/python -m pytest tests

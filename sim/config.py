@@ -11,7 +11,14 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, Final
+
+DT_S: Final[float] = 0.1
+"""Time step of the didactic experiment (10 Hz): the simulator's, the models' and the cost's."""
+NUM_PAST: Final[int] = 5
+"""Observed steps of an episode, the current one included (0.5 s)."""
+NUM_FUTURE: Final[int] = 45
+"""Predicted steps of an episode (4.5 s)."""
 
 
 @dataclass
@@ -50,9 +57,9 @@ class SimConfig:
     robot_length_m: float = 4.0
     robot_width_m: float = 1.75
     robot_ref_speed_mps: float = 14.0
-    dt_s: float = 0.1
-    num_past: int = 5
-    num_future: int = 45
+    dt_s: float = DT_S
+    num_past: int = NUM_PAST
+    num_future: int = NUM_FUTURE
     slow_speed_mps: float = 1.0
     fast_speed_mps: float = 2.0
     p_fast: float = 0.5

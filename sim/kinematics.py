@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from models.cost import TTCCostConfig, finite_difference_velocity, ttc_cost
+from riskcore.cost import TTCCostConfig, finite_difference_velocity, ttc_cost
 
 
 def future_velocity(past_m: Tensor, future_m: Tensor, dt_s: float) -> Tensor:

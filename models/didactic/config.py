@@ -6,15 +6,43 @@ Presets are JSON files in ``models/didactic/presets/`` (see :mod:`models.didacti
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Final
+from enum import Enum
+from typing import Any, Final
 
-PAST_STEPS: Final[int] = 5
-"""Observed pedestrian steps (0.5 s at 10 Hz), DESIGN.md section 2."""
-FUTURE_STEPS: Final[int] = 45
-"""Predicted pedestrian steps (4.5 s at 10 Hz)."""
-DT_S: Final[float] = 0.1
-"""Time step of the didactic simulator."""
+from models.algorithm1 import BiaserSelection
+from models.latent.gaussian import LatentSampling
+from models.objectives import RhoForm, SigmaSampler
+from models.training.trainer import LRSchedule
+from riskcore.cost import TTCCostConfig
+from sim.config import DT_S, NUM_FUTURE, NUM_PAST
+
+# The didactic time step and step counts are the simulator's (defined once, sim/config.py).
+PAST_STEPS: Final[int] = NUM_PAST
+FUTURE_STEPS: Final[int] = NUM_FUTURE
+
+
+class PastEncoding(str, Enum):
+    """What the networks see of the pedestrian past (``ModelConfig.past_encoding``)."""
+
+    POSITIONS = "positions"
+    DISPLACEMENTS = "displacements"
+
+
+def _coerce_enum(config: Any, name: str, enum: type[Enum], label: str) -> None:
+    """Replace the string in field ``name`` of a frozen config by its ``enum`` member.
+
+    Raises:
+        ValueError: naming ``label`` (e.g. ``biaser.rho_form``), the value and the choices.
+    """
+    value = getattr(config, name)
+    try:
+        member = enum(value)
+    except ValueError as exc:
+        choices = " or ".join(repr(m.value) for m in enum)
+        raise ValueError(f"{label} must be {choices}, got {value!r}") from exc
+    object.__setattr__(config, name, member)
 
 
 def _positive(name: str, value: float) -> None:
@@ -61,17 +89,13 @@ class ModelConfig:
     robot_scale_m: float = 20.0
     min_logvar: float = -12.0
     max_logvar: float = 6.0
-    past_encoding: str = "positions"
+    past_encoding: PastEncoding = PastEncoding.POSITIONS
     step_scale_m: float = 0.2
 
     def __post_init__(self) -> None:
-        if self.past_encoding not in ("positions", "displacements"):
-            raise ValueError(
-                "model.past_encoding must be 'positions' or 'displacements', "
-                f"got {self.past_encoding!r}"
-            )
+        _coerce_enum(self, "past_encoding", PastEncoding, "model.past_encoding")
         _positive("model.step_scale_m", self.step_scale_m)
-        if self.past_encoding == "displacements" and self.past_steps < 2:
+        if self.past_encoding is PastEncoding.DISPLACEMENTS and self.past_steps < 2:
             raise ValueError(
                 f"model.past_steps must be >= 2 for past_encoding 'displacements', "
                 f"got {self.past_steps!r}"
@@ -135,14 +159,11 @@ class CVAETrainConfig:
     free_bits: float = 0.1
     seed: int = 0
     val_samples: int = 16
-    lr_schedule: str = "constant"
+    lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(
-                f"cvae.lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
-            )
+        _coerce_enum(self, "lr_schedule", LRSchedule, "cvae.lr_schedule")
         if not 0.0 <= self.lr_min_factor <= 1.0:
             raise ValueError(f"cvae.lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}")
         for name in ("epochs", "batch_size", "val_samples"):
@@ -205,8 +226,8 @@ class BiaserTrainConfig:
     k1: int = 512
     k2: int = 256
     asymmetry: float = 200.0
-    rho_form: str = "continuous"
-    sigma_sampler: str = "log-uniform"
+    rho_form: RhoForm = RhoForm.CONTINUOUS
+    sigma_sampler: SigmaSampler = SigmaSampler.LOG_UNIFORM
     ratio_start: float = 3.33
     ratio_growth: float = 1.5
     ratio_max: float = 1e5
@@ -217,21 +238,16 @@ class BiaserTrainConfig:
     seed: int = 0
     residual: bool = True
     sigma_gate: bool = True
-    latent_sampling: str = "rqmc"
-    lr_schedule: str = "constant"
+    latent_sampling: LatentSampling = LatentSampling.RQMC
+    lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
-    selection: str = "mean_abs_error"
+    selection: BiaserSelection = BiaserSelection.MEAN_ABS_ERROR
 
     def __post_init__(self) -> None:
-        if self.selection not in ("mean_abs_error", "max_abs_mean_error"):
-            raise ValueError(
-                "biaser.selection must be 'mean_abs_error' or 'max_abs_mean_error', "
-                f"got {self.selection!r}"
-            )
-        if self.lr_schedule not in ("constant", "cosine"):
-            raise ValueError(
-                f"biaser.lr_schedule must be 'constant' or 'cosine', got {self.lr_schedule!r}"
-            )
+        for name, enum in (("selection", BiaserSelection), ("lr_schedule", LRSchedule),
+                           ("rho_form", RhoForm), ("sigma_sampler", SigmaSampler),
+                           ("latent_sampling", LatentSampling)):
+            _coerce_enum(self, name, enum, f"biaser.{name}")
         if not 0.0 <= self.lr_min_factor <= 1.0:
             raise ValueError(
                 f"biaser.lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}"
@@ -250,22 +266,9 @@ class BiaserTrainConfig:
                 f"biaser.ratio_max ({self.ratio_max}) must be >= biaser.ratio_start "
                 f"({self.ratio_start})"
             )
-        if self.rho_form not in ("continuous", "paper"):
-            raise ValueError(
-                f"biaser.rho_form must be 'continuous' or 'paper', got {self.rho_form!r}"
-            )
-        if self.sigma_sampler not in ("log-uniform", "uniform"):
-            raise ValueError(
-                "biaser.sigma_sampler must be 'log-uniform' or 'uniform', "
-                f"got {self.sigma_sampler!r}"
-            )
         for sigma in self.val_sigmas:
             if not 0.0 <= sigma <= 1.0:
                 raise ValueError(f"biaser.val_sigmas entries must lie in [0, 1], got {sigma!r}")
-        if self.latent_sampling not in ("rqmc", "iid"):
-            raise ValueError(
-                f"biaser.latent_sampling must be 'rqmc' or 'iid', got {self.latent_sampling!r}"
-            )
         for name in ("val_size", "train_size"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):
@@ -322,7 +325,8 @@ class DidacticPreset:
         cvae: phase 1 training.
         biaser: phase 2 training.
         eval: Table 3 evaluation.
-        cost: keyword arguments of ``models.cost.TTCCostConfig`` (empty = its defaults).
+        cost: the TTC cost parameters (a JSON object of ``TTCCostConfig`` fields; missing
+            fields take its defaults); its ``dt_s`` must be the simulator's time step.
         torch_threads: intra-op threads (this machine has 2 shared cores).
     """
 
@@ -334,7 +338,7 @@ class DidacticPreset:
     cvae: CVAETrainConfig = field(default_factory=CVAETrainConfig)
     biaser: BiaserTrainConfig = field(default_factory=BiaserTrainConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
-    cost: dict[str, float] = field(default_factory=dict)
+    cost: TTCCostConfig = field(default_factory=TTCCostConfig)
     torch_threads: int = 2
 
     def __post_init__(self) -> None:
@@ -342,5 +346,10 @@ class DidacticPreset:
             raise ValueError(f"family must be 'didactic' for a DidacticPreset, got {self.family!r}")
         if not self.name:
             raise ValueError("name must be a non-empty string")
+        if not isinstance(self.cost, TTCCostConfig):
+            raise ValueError(f"cost must be a TTCCostConfig, got {type(self.cost).__name__}")
+        if not math.isclose(self.cost.dt_s, DT_S):
+            raise ValueError(f"cost.dt_s must be the didactic time step {DT_S} s, "
+                             f"got {self.cost.dt_s!r}")
         if self.torch_threads < 1:
             raise ValueError(f"torch_threads must be >= 1, got {self.torch_threads!r}")

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from models.didactic.config import ModelConfig
+from models.didactic.config import ModelConfig, PastEncoding
 from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
 from models.latent.networks import MLP, GaussianEncoder
 
@@ -67,9 +67,9 @@ class DidacticCVAE(nn.Module):
         translating the past.
         """
         mode = self.config.past_encoding
-        if mode == "positions":
+        if mode is PastEncoding.POSITIONS:
             return self.agent_features(agent_past_m, agent_past_m[:, -1])
-        elif mode == "displacements":
+        elif mode is PastEncoding.DISPLACEMENTS:
             steps = agent_past_m[:, 1:] - agent_past_m[:, :-1]  # (B, P-1, 2)
             mean = steps.mean(dim=1, keepdim=True)  # (B, 1, 2)
             return (torch.cat([steps, mean], dim=1) / self.config.step_scale_m).flatten(1)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from torch import Tensor
 
 from models.cost import TTCCostConfig
-from models.didactic.config import DT_S
+from sim.config import DT_S
 from sim.kinematics import scene_ttc_cost
 
 

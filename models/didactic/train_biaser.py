@@ -20,7 +20,6 @@ import torch
 from models.algorithm1 import (
     Algorithm1Config,
     Algorithm1Task,
-    BiaserSelection,
     load_or_build_cache,
     module_checksum,
 )
@@ -31,11 +30,9 @@ from models.didactic.checkpoints import load_cvae
 from models.didactic.config import BiaserTrainConfig, DidacticPreset
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData, head, load_splits, shuffled_batches
-from models.latent.gaussian import LatentSampling
-from models.objectives import PenaltySchedule, RhoForm, SigmaSampler
+from models.objectives import PenaltySchedule
 from models.training.config_io import to_jsonable
 from models.training.trainer import (
-    LRSchedule,
     Selection,
     Trainer,
     TrainerConfig,
@@ -52,22 +49,19 @@ K1_CACHE_FORMAT = 2
 
 
 def cost_config_of(preset: DidacticPreset) -> TTCCostConfig:
-    """Build the preset's TTC cost parameters (``cost`` section over the defaults)."""
-    try:
-        return TTCCostConfig(**preset.cost)  # type: ignore[arg-type]
-    except TypeError as exc:
-        raise ValueError(f"cost: {exc}") from exc
+    """Return the preset's TTC cost parameters (validated when the preset was built)."""
+    return preset.cost
 
 
 def algorithm1_config_of(cfg: BiaserTrainConfig) -> Algorithm1Config:
     """Return the family-independent Algorithm 1 settings of a didactic biaser config."""
     return Algorithm1Config(
-        k1=cfg.k1, k2=cfg.k2, asymmetry=cfg.asymmetry, rho_form=RhoForm(cfg.rho_form),
-        sigma_sampler=SigmaSampler(cfg.sigma_sampler),
+        k1=cfg.k1, k2=cfg.k2, asymmetry=cfg.asymmetry, rho_form=cfg.rho_form,
+        sigma_sampler=cfg.sigma_sampler,
         schedule=PenaltySchedule(cfg.ratio_start, cfg.ratio_growth, cfg.ratio_max,
                                  cfg.alpha_plus_beta),
-        latent_sampling=LatentSampling(cfg.latent_sampling), val_sigmas=cfg.val_sigmas,
-        selection=BiaserSelection(cfg.selection))
+        latent_sampling=cfg.latent_sampling, val_sigmas=cfg.val_sigmas,
+        selection=cfg.selection)
 
 
 def biaser_resolved_config(preset: DidacticPreset, cvae_config: dict[str, Any],
@@ -164,10 +158,10 @@ def train_biaser(
                       cache_file=out_dir / K1_CACHE_NAME)
     trainer_cfg = TrainerConfig(
         out_dir=out_dir, epochs=preset.biaser.epochs, seed=preset.biaser.seed,
-        selection_metric="val_" + BiaserSelection(preset.biaser.selection).metric,
+        selection_metric="val_" + preset.biaser.selection.metric,
         selection=Selection.MIN,
         resumable_fields=("biaser.epochs", "cvae_checkpoint"), progress=progress,
-        lr_schedule=LRSchedule(preset.biaser.lr_schedule),
+        lr_schedule=preset.biaser.lr_schedule,
         lr_min_factor=preset.biaser.lr_min_factor,
     )
     resolved = biaser_resolved_config(preset, cvae_config, cvae_path)

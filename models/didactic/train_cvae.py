@@ -15,7 +15,6 @@ from models.didactic.data import TrajectoryData, head, load_splits, shuffled_bat
 from models.evaluation import compute_fde, compute_min_fde
 from models.training.config_io import to_jsonable
 from models.training.trainer import (
-    LRSchedule,
     Selection,
     Trainer,
     TrainerConfig,
@@ -106,7 +105,7 @@ def train_cvae(
         out_dir=out_dir, epochs=preset.cvae.epochs, seed=preset.cvae.seed,
         selection_metric=f"val_min_fde_{preset.cvae.val_samples}", selection=Selection.MIN,
         resumable_fields=("cvae.epochs",), progress=progress,
-        lr_schedule=LRSchedule(preset.cvae.lr_schedule), lr_min_factor=preset.cvae.lr_min_factor,
+        lr_schedule=preset.cvae.lr_schedule, lr_min_factor=preset.cvae.lr_min_factor,
     )
     trainer = Trainer(trainer_cfg, task, cvae_resolved_config(preset), generator)
     return trainer.fit(resume=resume)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
+from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -13,13 +14,19 @@ T = TypeVar("T")
 def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively.
 
+    String values of enum-typed fields become the enum member (``"paper"`` ->
+    ``RhoForm.PAPER``), so configs hold enums end to end; lists become tuples where the field
+    is a tuple.
+
     Args:
         cls: a dataclass type.
-        data: field values; missing fields take their defaults.
+        data: field values; missing fields take their defaults (today's defaults, also for
+            a config saved by an older version).
         where: name of the place ``data`` came from (file and key), used in error messages.
 
     Raises:
-        ValueError: on an unknown field, naming it and ``where``.
+        ValueError: on an unknown field or a value not among an enum's, naming it and
+            ``where``.
     """
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
@@ -35,6 +42,12 @@ def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
             kwargs[key] = dataclass_from_dict(hint, value, f"{where}.{key}")  # type: ignore[arg-type]
         elif typing.get_origin(hint) is tuple and isinstance(value, list):
             kwargs[key] = tuple(value)
+        elif isinstance(hint, type) and issubclass(hint, Enum) and not isinstance(value, hint):
+            try:
+                kwargs[key] = hint(value)
+            except ValueError as exc:
+                choices = [m.value for m in hint]
+                raise ValueError(f"{where}.{key} must be one of {choices}, got {value!r}") from exc
         else:
             kwargs[key] = value
     return cls(**kwargs)

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from models.cost import (
+from riskcore.cost import (
     CostReduction,
     TTCCostConfig,
     finite_difference_velocity,

@@ -15,9 +15,9 @@ from models.didactic.checkpoints import load_cvae
 from models.didactic.config import CVAETrainConfig, DataConfig, ModelConfig
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TensorData
-from models.latent.networks import count_parameters
 from models.didactic.presets import load_preset
 from models.didactic.train_cvae import train_cvae
+from models.latent.networks import count_parameters
 from models.training.checkpoint import ConfigMismatchError, load_checkpoint, save_checkpoint
 from models.training.trainer import LRSchedule, Trainer, TrainerConfig
 
