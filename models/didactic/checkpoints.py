@@ -6,11 +6,61 @@ from pathlib import Path
 from typing import Any
 
 from models.didactic.biased_encoder import BiasedEncoder
-from models.didactic.config import DidacticPreset, ModelConfig
+from models.didactic.config import (
+    BiaserTrainConfig,
+    CVAETrainConfig,
+    DataConfig,
+    DidacticPreset,
+    ModelConfig,
+)
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.presets import preset_from_dict
 from models.training.checkpoint import BEST_NAME, CheckpointError, check_config, load_checkpoint
 from models.training.config_io import dataclass_from_dict, to_jsonable
+from riskcore.cost import TTCCostConfig
+
+LEGACY_BIASER_DEFAULTS: dict[str, Any] = {"sigma_gate": False}
+"""Biaser fields whose meaning for a checkpoint without them is not today's default.
+
+``sigma_gate`` arrived (default True) after biasers had been trained without the gate, so
+a saved config without the field describes an ungated encoder. Every other missing field of
+a saved config takes today's default (:func:`with_todays_defaults`).
+"""
+
+_SECTIONS: dict[str, type] = {"data": DataConfig, "model": ModelConfig,
+                              "cvae": CVAETrainConfig, "biaser": BiaserTrainConfig,
+                              "cost": TTCCostConfig}
+
+
+def with_todays_defaults(config: dict[str, Any], where: str = "checkpoint") -> dict[str, Any]:
+    """Return a saved resolved config with every missing field of its sections filled in.
+
+    Sections ``data``, ``model``, ``cvae``, ``biaser``, ``cost`` (and the same inside a
+    biaser's ``cvae_config``) are rebuilt through their dataclasses: a field added since the
+    checkpoint was written takes today's default (``LEGACY_BIASER_DEFAULTS`` excepted), so
+    such a checkpoint resumes, loads and compares equal to a config that leaves the field
+    at its default.
+
+    Args:
+        config: the ``config`` of a checkpoint payload.
+        where: the checkpoint, for error messages.
+
+    Raises:
+        CheckpointError: naming the checkpoint and field when a saved section is invalid.
+    """
+    out = dict(config)
+    for name, cls in _SECTIONS.items():
+        if isinstance(out.get(name), dict):
+            section = dict(out[name])
+            if cls is BiaserTrainConfig:
+                section = {**LEGACY_BIASER_DEFAULTS, **section}
+            try:
+                out[name] = to_jsonable(dataclass_from_dict(cls, section, f"{where}:{name}"))
+            except (TypeError, ValueError) as exc:
+                raise CheckpointError(f"{where}: saved config section {name!r}: {exc}") from exc
+    if isinstance(out.get("cvae_config"), dict):
+        out["cvae_config"] = with_todays_defaults(out["cvae_config"], f"{where}:cvae_config")
+    return out
 
 
 def _checkpoint_file(run_dir: Path, which: str) -> Path:
@@ -31,7 +81,7 @@ def _load_phase(
     """
     path = _checkpoint_file(run_dir, which)
     payload = load_checkpoint(path)
-    config = payload["config"]
+    config = payload["config"] = with_todays_defaults(payload["config"], str(path))
     if config.get("phase") != phase:
         raise CheckpointError(f"{path}: not a {phase} checkpoint (phase {config.get('phase')!r})")
     model_cfg = dataclass_from_dict(ModelConfig, config["model"], f"{path}:model")
@@ -71,8 +121,9 @@ def load_biaser(
     """Load the biased encoder of a ``rap train biaser`` folder (eval mode, frozen)."""
     payload, model_cfg, path = _load_phase(run_dir, which, "biaser", expect_model)
     config = payload["config"]
-    biaser = BiasedEncoder(model_cfg, residual=bool(config["biaser"].get("residual", True)),
-                           sigma_gate=bool(config["biaser"].get("sigma_gate", False)))
+    biaser_cfg = dataclass_from_dict(BiaserTrainConfig, config["biaser"], f"{path}:biaser")
+    biaser = BiasedEncoder(model_cfg, residual=biaser_cfg.residual,
+                           sigma_gate=biaser_cfg.sigma_gate)
     biaser.load_state_dict(payload["modules"]["biaser"])
     biaser.eval()
     biaser.requires_grad_(False)

@@ -26,7 +26,7 @@ from models.algorithm1 import (
 from models.cost import TTCCostConfig
 from models.didactic.adapter import DidacticAdapter, SceneBatch, chunks, sorted_unbiased_costs
 from models.didactic.biased_encoder import BiasedEncoder
-from models.didactic.checkpoints import load_cvae
+from models.didactic.checkpoints import load_cvae, with_todays_defaults
 from models.didactic.config import BiaserTrainConfig, DidacticPreset
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData, head, load_splits, shuffled_batches
@@ -161,6 +161,7 @@ def train_biaser(
         selection_metric="val_" + preset.biaser.selection.metric,
         selection=Selection.MIN,
         resumable_fields=("biaser.epochs", "cvae_checkpoint"), progress=progress,
+        saved_config_defaults=with_todays_defaults,
         lr_schedule=preset.biaser.lr_schedule,
         lr_min_factor=preset.biaser.lr_min_factor,
     )

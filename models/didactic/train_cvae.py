@@ -9,6 +9,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from models.didactic.checkpoints import with_todays_defaults
 from models.didactic.config import DidacticPreset
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData, head, load_splits, shuffled_batches
@@ -105,6 +106,7 @@ def train_cvae(
         out_dir=out_dir, epochs=preset.cvae.epochs, seed=preset.cvae.seed,
         selection_metric=f"val_min_fde_{preset.cvae.val_samples}", selection=Selection.MIN,
         resumable_fields=("cvae.epochs",), progress=progress,
+        saved_config_defaults=with_todays_defaults,
         lr_schedule=preset.cvae.lr_schedule, lr_min_factor=preset.cvae.lr_min_factor,
     )
     trainer = Trainer(trainer_cfg, task, cvae_resolved_config(preset), generator)

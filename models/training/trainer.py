@@ -121,6 +121,8 @@ class TrainerConfig:
             number only, so a resumed run continues the same schedule; extending a run
             (more ``epochs``) stretches what is left of it.
         lr_min_factor: final lr of the cosine as a fraction of the base lr, in [0, 1].
+        saved_config_defaults: applied to a checkpoint's saved config before it is compared
+            on resume (e.g. filling fields added since with today's defaults); None = as is.
     """
 
     out_dir: Path
@@ -133,6 +135,7 @@ class TrainerConfig:
     grad_clip_norm: float | None = None
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    saved_config_defaults: Callable[[dict[str, Any], str], dict[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -199,8 +202,10 @@ class Trainer:
 
     def _restore(self, path: Path) -> None:
         payload = load_checkpoint(path)
-        check_config(path, payload["config"], self.resolved_config,
-                     self.config.resumable_fields)
+        saved = payload["config"]
+        if self.config.saved_config_defaults is not None:
+            saved = self.config.saved_config_defaults(saved, str(path))
+        check_config(path, saved, self.resolved_config, self.config.resumable_fields)
         for name, module in self.task.modules.items():
             if name not in payload["modules"]:
                 raise CheckpointError(f"{path}: no state for module {name!r}")
