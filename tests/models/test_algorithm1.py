@@ -166,3 +166,17 @@ def test_config_coerces_strings_to_enums_and_names_bad_fields() -> None:
         _config(k2=0)
     with pytest.raises(ValueError, match="val_sigmas .* got 1.5"):
         _config(val_sigmas=(0.5, 1.5))
+
+
+def test_task_step_trains_epoch_one_at_the_initial_ratio() -> None:
+    from models.algorithm1 import Algorithm1Task
+
+    mu = nn.Parameter(torch.tensor([0.5, 3.5, 1.0]))
+    schedule = PenaltySchedule(initial_ratio=2.0, growth=3.0, max_ratio=100.0, total=1.0)
+    task = Algorithm1Task(
+        StubAdapter(mu), _config(schedule=schedule), {"biaser": nn.Module()},
+        lambda: torch.optim.SGD([mu], lr=0.1), lambda epoch, g: iter([torch.arange(3)]), 1,
+        [torch.arange(3)], CACHE, CACHE, val_seed=0)
+    alphas = [task.train_step(torch.arange(3), epoch, torch.Generator().manual_seed(1))[1][
+        "alpha"] for epoch in (1, 2, 3)]
+    assert alphas == pytest.approx([2 / 3, 6 / 7, 18 / 19])

@@ -76,13 +76,31 @@ def test_tiny_pipeline_through_the_cli(tmp_path: Path) -> None:
     assert "Table 3" in result.output
 
 
-@pytest.mark.parametrize("bad", [["--sigma", "1.5"], ["--preset", "nope"]],
-                         ids=["sigma-out-of-range", "unknown-preset"])
-def test_bad_arguments_are_refused(tmp_path: Path, bad: list[str]) -> None:
-    args = ["eval", "--cvae", str(tmp_path), "--biaser", str(tmp_path), "--out",
-            str(tmp_path / "o"), *bad]
-    result = runner.invoke(app, args)
-    assert result.exit_code != 0
+@pytest.mark.parametrize(("command", "bad", "option"), [
+    ("eval", ["--sigma", "1.5"], "--sigma"),
+    ("eval", ["--preset", "nope"], "--preset"),
+    ("eval", ["--val-size", "0"], "--val-size"),
+    ("eval", ["--reference-samples", "0"], "--reference-samples"),
+    ("eval", ["--data", "shards"], "--data"),
+    ("eval", ["--futures", "f.parquet"], "--futures"),
+    ("train-cvae", ["--epochs", "0"], "--epochs"),
+    ("train-cvae", ["--data", "shards"], "--data"),
+    ("train-biaser", ["--epochs", "-1"], "--epochs"),
+    ("train-biaser", ["--val-data", "shards"], "--val-data"),
+    ("train-biaser", ["--condition-on-ego-plan"], "--condition-on-ego-plan"),
+], ids=lambda v: v if isinstance(v, str) else "_".join(v))
+def test_bad_arguments_are_one_line_naming_the_option(tmp_path: Path, command: str,
+                                                      bad: list[str], option: str) -> None:
+    out = tmp_path / "o"
+    args = {"eval": ["eval", "--cvae", str(tmp_path), "--biaser", str(tmp_path)],
+            "train-cvae": ["train", "cvae", "--preset", "didactic-tiny"],
+            "train-biaser": ["train", "biaser", "--preset", "didactic-tiny", "--cvae",
+                             str(tmp_path)]}[command]
+    result = runner.invoke(app, [*args, "--out", str(out), *bad])
+    assert result.exit_code == 2, result.output
+    assert option in result.output
+    assert "Traceback" not in result.output
+    assert not out.exists()  # refused before anything was written
 
 
 def test_didactic_pipeline_command_can_be_repeated(tmp_path: Path) -> None:

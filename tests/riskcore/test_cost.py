@@ -91,6 +91,11 @@ def test_mean_and_discounted_reductions() -> None:
     disc = TTCCostConfig(reduction=CostReduction.DISCOUNTED, discount_per_s=0.5, dt_s=1.0)
     expected = (c0 + 0.5 * c1) / 1.5  # weights 0.5^0 and 0.5^1 (over time, not samples)
     assert ttc_cost(robot_p, robot_v, agent_p, agent_v, disc).item() == pytest.approx(expected)
+    # steps of 0.25 s: the second step is discounted by 0.5^0.25 (per second, not per step)
+    quarter = TTCCostConfig(reduction=CostReduction.DISCOUNTED, discount_per_s=0.5, dt_s=0.25)
+    weight = 0.5**0.25
+    assert ttc_cost(robot_p, robot_v, agent_p, agent_v, quarter).item() == pytest.approx(
+        (c0 + weight * c1) / (1 + weight))
 
 
 def test_broadcasts_robot_against_samples() -> None:

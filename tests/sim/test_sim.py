@@ -13,7 +13,6 @@ from rapcli.main import app
 from sim.config import SimConfig
 from sim.dataset import (
     SPLIT_SEEDS,
-    SPLIT_SIZES,
     DidacticData,
     Split,
     cache_path,
@@ -135,8 +134,20 @@ def test_cache_round_trip_and_reuse(tmp_path: Path) -> None:
     assert path.stat().st_mtime_ns == mtime  # reused, not rewritten
     assert torch.equal(a.agent_future, b.agent_future)
     assert torch.equal(a.agent_future, generate(300, SPLIT_SEEDS[Split.VAL], cfg).agent_future)
-    assert SPLIT_SIZES == {Split.TRAIN: 100_000, Split.VAL: 10_000, Split.TEST: 30_000}
-    assert len(set(SPLIT_SEEDS.values())) == 3
+
+
+
+def test_a_split_without_size_has_the_split_size(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.dataset as dataset
+
+    monkeypatch.setitem(dataset.SPLIT_SIZES, Split.TEST, 37)
+    data = load_or_generate(Split.TEST, SimConfig(), tmp_path)
+    assert len(data) == 37
+    assert cache_path(tmp_path, Split.TEST, SimConfig(), SPLIT_SEEDS[Split.TEST], 37).is_file()
+    # the splits differ (own seeds): the first validation scene is not the first test scene
+    val = load_or_generate(Split.VAL, SimConfig(), tmp_path, size=37)
+    assert not torch.equal(val.agent_past[0], data.agent_past[0])
 
 
 def test_corrupt_cache_names_the_file(tmp_path: Path) -> None:
@@ -198,3 +209,14 @@ def test_cli_sim_generate(tmp_path: Path) -> None:
     files = list(tmp_path.glob("didactic-val-*-n64.pt"))
     assert len(files) == 1
     assert len(load(files[0], SimConfig())) == 64
+
+
+def test_the_simulator_imports_nothing_of_models() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, sim.config, sim.dataset, sim.kinematics, sim.pedestrian, sim.robot, "
+            "sim.scenes; print(sorted(m for m in sys.modules if m.split('.')[0] == 'models'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"

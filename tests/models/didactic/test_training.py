@@ -53,7 +53,10 @@ def test_cvae_training_writes_the_expected_files(tmp_path: Path, data) -> None:
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in rows] == [1, 2]
     assert {"train_loss", "val_min_fde_16", "val_fde_1", "best_epoch"} <= set(rows[0])
-    assert result.best_epoch in (1, 2)
+    fde = [r["val_min_fde_16"] for r in rows]
+    assert result.best_epoch == 1 + fde.index(min(fde))
+    assert [r["best_epoch"] for r in rows] == [1, result.best_epoch]
+    assert load_checkpoint(tmp_path / "best.pt")["epoch"] == result.best_epoch
     config = json.loads((tmp_path / "config.json").read_text())
     assert config["phase"] == "cvae" and config["cvae"]["epochs"] == 2
     assert (tmp_path / "metrics.csv").read_text().splitlines()[0].startswith("epoch,")
