@@ -292,7 +292,8 @@ def unbiased_sorted_costs(
     Raises:
         ValueError: when some scene of ``range(n_scenes)`` was in no batch.
     """
-    out = torch.full((n_scenes, n_samples), float("nan"), dtype=torch.float32)
+    out = torch.zeros((n_scenes, n_samples), dtype=torch.float32)
+    filled = torch.zeros(n_scenes, dtype=torch.bool)
     for batch in tqdm(batches, desc=desc, disable=not progress, mininterval=2.0,
                       file=sys.stderr, leave=False, total=total):
         ctx = adapter.encode_context(batch)
@@ -300,8 +301,10 @@ def unbiased_sorted_costs(
         forecasts = adapter.decode(ctx, draw_latents(mu, logvar, n_samples, generator,
                                                      sampling))
         costs = adapter.cost(batch, forecasts.float())
-        out[adapter.scene_ids(batch).cpu()] = torch.sort(costs, dim=-1).values.float().cpu()
-    missing = torch.isnan(out[:, 0]).nonzero()
+        ids = adapter.scene_ids(batch).cpu()
+        out[ids] = torch.sort(costs, dim=-1).values.float().cpu()
+        filled[ids] = True
+    missing = (~filled).nonzero()
     if missing.numel():
         raise ValueError(f"unbiased_sorted_costs: {missing.numel()} of {n_scenes} scenes had "
                          f"no batch (first: {int(missing[0])})")

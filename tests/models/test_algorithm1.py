@@ -180,3 +180,37 @@ def test_task_step_trains_epoch_one_at_the_initial_ratio() -> None:
     alphas = [task.train_step(torch.arange(3), epoch, torch.Generator().manual_seed(1))[1][
         "alpha"] for epoch in (1, 2, 3)]
     assert alphas == pytest.approx([2 / 3, 6 / 7, 18 / 19])
+
+
+class LinearAdapter(StubAdapter):
+    """The stub with small linear networks, so that autocast changes their dtypes."""
+
+    def __init__(self) -> None:
+        super().__init__(torch.zeros(3))
+        torch.manual_seed(0)
+        self.encoder = nn.Linear(1, 2)
+        self.decoder = nn.Linear(1, 6)
+
+    def biased(self, ctx: Tensor, batch: Tensor, sigma: Tensor) -> tuple[Tensor, Tensor]:
+        out = self.encoder(sigma.unsqueeze(-1))
+        return out[:, :1], out[:, 1:] - 2.0
+
+    def decode(self, ctx: Tensor, z: Tensor) -> Tensor:
+        return self.decoder(z).view(*z.shape[:2], 3, 2)
+
+
+def test_step_under_bf16_autocast_computes_the_loss_in_float32() -> None:
+    adapter = LinearAdapter()
+    config = _config()
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert adapter.decoder(torch.zeros(1, 1)).dtype == torch.bfloat16
+        step = algorithm1_step(adapter, torch.arange(3), CACHE, config, 1,
+                               torch.Generator().manual_seed(2))
+    assert step.loss.dtype == torch.float32 and bool(torch.isfinite(step.loss))
+    step.loss.backward()
+    assert adapter.encoder.weight.grad is not None
+    assert adapter.encoder.weight.grad.dtype == torch.float32
+    # the same step without autocast agrees to bf16 precision
+    plain = algorithm1_step(adapter, torch.arange(3), CACHE, config, 1,
+                            torch.Generator().manual_seed(2))
+    assert float(step.loss) == pytest.approx(float(plain.loss), rel=0.05, abs=0.05)
