@@ -75,6 +75,17 @@ def test_tiny_pipeline_through_the_cli(tmp_path: Path) -> None:
     assert len(md) == 2 + 4
     assert "Table 3" in result.output
 
+    png = tmp_path / "latent.png"
+    result = runner.invoke(app, ["plot", "latent", "--preset", preset, "--cvae", str(cvae),
+                                 "--biaser", str(biaser), "--out", str(png)])
+    assert result.exit_code == 0, result.output
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    numbers = json.loads(png.with_suffix(".json").read_text())
+    assert sorted(numbers["biased"]) == ["0", "0.3", "0.5", "0.8", "0.95", "1"]
+    # sigma-gated residual biaser: at sigma 0 the biased Gaussian is the prior itself
+    assert numbers["biased"]["0"]["mu"] == pytest.approx(numbers["prior_mu"])
+    assert [p.name for p in tmp_path.glob(".*.tmp")] == []
+
 
 @pytest.mark.parametrize(("command", "bad", "option"), [
     ("eval", ["--sigma", "1.5"], "--sigma"),
