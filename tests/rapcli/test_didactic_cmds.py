@@ -103,7 +103,8 @@ def test_tiny_pipeline_through_the_cli(tmp_path: Path) -> None:
 def test_bad_arguments_are_one_line_naming_the_option(tmp_path: Path, command: str,
                                                       bad: list[str], option: str) -> None:
     out = tmp_path / "o"
-    args = {"eval": ["eval", "--cvae", str(tmp_path), "--biaser", str(tmp_path)],
+    args = {"eval": ["eval", "--preset", "didactic-tiny", "--cvae", str(tmp_path), "--biaser",
+                     str(tmp_path)],
             "train-cvae": ["train", "cvae", "--preset", "didactic-tiny"],
             "train-biaser": ["train", "biaser", "--preset", "didactic-tiny", "--cvae",
                              str(tmp_path)]}[command]
