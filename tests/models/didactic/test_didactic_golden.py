@@ -52,6 +52,7 @@ def test_networks_match_the_golden_values(golden: dict[str, Any]) -> None:
     _compare(golden["networks"], json.loads(json.dumps(network_values())), "networks")
 
 
+@pytest.mark.slow
 def test_tiny_preset_table3_and_training_match_the_golden_values(
         golden: dict[str, Any]) -> None:
     """The didactic-tiny preset end to end (about 10 s): every Table 3 cell, every epoch."""
