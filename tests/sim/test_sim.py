@@ -48,11 +48,18 @@ def test_shapes_and_dtypes(data: DidacticData) -> None:
     torch.testing.assert_close(sub.agent_past[1], data.agent_past[1])
 
 
-def test_seeded_reproducible() -> None:
-    a, b, c = generate(500, 1), generate(500, 1), generate(500, 2)
-    for name, value in a.to_dict().items():
-        assert torch.equal(value, b.to_dict()[name]), name
-    assert not torch.equal(a.agent_past, c.agent_past)
+def test_seeded_generation_matches_the_committed_scenes() -> None:
+    """Same seed, another process and another day: the committed golden input
+    (tests/golden/didactic_input.json, written by generate(6, seed=424242)) comes back
+    bit for bit; another seed gives other scenes."""
+    from tests.golden.didactic_golden import INPUT_SCENES, INPUT_SEED, load_input
+
+    golden = load_input()
+    again = generate(INPUT_SCENES, INPUT_SEED)
+    for name in ("agent_past", "agent_future", "robot_past", "robot_future"):
+        assert torch.equal(getattr(again, name), golden[name]), name
+    other = generate(INPUT_SCENES, INPUT_SEED + 1)
+    assert not torch.equal(other.agent_past, golden["agent_past"])
 
 
 def test_start_bounds_and_heading(data: DidacticData) -> None:
