@@ -81,6 +81,10 @@ def _load_phase(
     """
     path = _checkpoint_file(run_dir, which)
     payload = load_checkpoint(path)
+    family = payload["config"].get("family", "didactic")  # didactic runs predate the field
+    if family != "didactic":
+        raise CheckpointError(f"{path}: a {family!r} checkpoint, not a didactic one (use a "
+                              f"{family} preset)")
     config = payload["config"] = with_todays_defaults(payload["config"], str(path))
     if config.get("phase") != phase:
         raise CheckpointError(f"{path}: not a {phase} checkpoint (phase {config.get('phase')!r})")

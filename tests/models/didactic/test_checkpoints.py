@@ -74,3 +74,15 @@ def test_biaser_checkpoint_without_new_fields_loads_with_todays_defaults(
 def test_an_invalid_saved_section_is_a_checkpoint_error_naming_it() -> None:
     with pytest.raises(CheckpointError, match=r"run/best.pt: saved config section 'biaser'.*k2"):
         with_todays_defaults({"biaser": {"k2": 0}}, "run/best.pt")
+
+
+def test_a_checkpoint_of_another_family_or_phase_is_refused_by_name(tmp_path: Path,
+                                                                    data) -> None:
+    train_cvae(_preset(1), tmp_path / "cvae", progress=False, data=data)
+    with pytest.raises(CheckpointError, match="not a biaser checkpoint"):
+        load_biaser(tmp_path / "cvae")
+    payload = load_checkpoint(tmp_path / "cvae" / "best.pt")
+    payload["config"]["family"] = "womd"
+    save_checkpoint(tmp_path / "other" / "best.pt", payload)
+    with pytest.raises(CheckpointError, match=r"other/best.pt: a 'womd' checkpoint, not a"):
+        load_cvae(tmp_path / "other")
