@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import tempfile
 import typing
+from enum import Enum
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -16,13 +14,19 @@ T = TypeVar("T")
 def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively.
 
+    String values of enum-typed fields become the enum member (``"paper"`` ->
+    ``RhoForm.PAPER``), so configs hold enums end to end; lists become tuples where the field
+    is a tuple.
+
     Args:
         cls: a dataclass type.
-        data: field values; missing fields take their defaults.
+        data: field values; missing fields take their defaults (today's defaults, also for
+            a config saved by an older version).
         where: name of the place ``data`` came from (file and key), used in error messages.
 
     Raises:
-        ValueError: on an unknown field, naming it and ``where``.
+        ValueError: on an unknown field or a value not among an enum's, naming it and
+            ``where``.
     """
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
@@ -38,6 +42,12 @@ def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
             kwargs[key] = dataclass_from_dict(hint, value, f"{where}.{key}")  # type: ignore[arg-type]
         elif typing.get_origin(hint) is tuple and isinstance(value, list):
             kwargs[key] = tuple(value)
+        elif isinstance(hint, type) and issubclass(hint, Enum) and not isinstance(value, hint):
+            try:
+                kwargs[key] = hint(value)
+            except ValueError as exc:
+                choices = [m.value for m in hint]
+                raise ValueError(f"{where}.{key} must be one of {choices}, got {value!r}") from exc
         else:
             kwargs[key] = value
     return cls(**kwargs)
@@ -56,35 +66,6 @@ def to_jsonable(obj: Any) -> Any:
     if hasattr(obj, "value") and isinstance(obj.value, (str, int)):
         return obj.value
     return obj
-
-
-def write_json_atomic(path: Path, payload: Any) -> None:
-    """Write ``payload`` as indented JSON to ``path`` via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(to_jsonable(payload), handle, indent=2, sort_keys=False)
-            handle.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def first_difference(expected: Any, found: Any, prefix: str = "") -> str | None:

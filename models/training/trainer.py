@@ -31,8 +31,9 @@ from models.training.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from models.training.config_io import write_json_atomic
+from models.training.config_io import to_jsonable
 from models.training.metrics_log import MetricsLog
+from rapio.atomic import atomic_write_json
 
 
 class NonFiniteLossError(RuntimeError):
@@ -124,6 +125,8 @@ class TrainerConfig:
             number only, so a resumed run continues the same schedule; extending a run
             (more ``epochs``) stretches what is left of it.
         lr_min_factor: final lr of the cosine as a fraction of the base lr, in [0, 1].
+        saved_config_defaults: applied to a checkpoint's saved config before it is compared
+            on resume (e.g. filling fields added since with today's defaults); None = as is.
         stop_on_nonfinite_loss: raise :class:`NonFiniteLossError` (before the optimiser
             step, so ``last.pt`` of the previous epoch stays the last good checkpoint) when a
             loss is not finite, instead of training on.
@@ -146,6 +149,7 @@ class TrainerConfig:
     grad_clip_norm: float | None = None
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    saved_config_defaults: Callable[[dict[str, Any], str], dict[str, Any]] | None = None
     stop_on_nonfinite_loss: bool = False
     loss_is_finite: Callable[[Tensor], bool] | None = None
     write_outputs: bool = True
@@ -218,8 +222,10 @@ class Trainer:
 
     def _restore(self, path: Path) -> None:
         payload = load_checkpoint(path)
-        check_config(path, payload["config"], self.resolved_config,
-                     self.config.resumable_fields)
+        saved = payload["config"]
+        if self.config.saved_config_defaults is not None:
+            saved = self.config.saved_config_defaults(saved, str(path))
+        check_config(path, saved, self.resolved_config, self.config.resumable_fields)
         for name, module in self.task.modules.items():
             if name not in payload["modules"]:
                 raise CheckpointError(f"{path}: no state for module {name!r}")
@@ -258,7 +264,7 @@ class Trainer:
         writes = self.config.write_outputs
         if writes:
             out.mkdir(parents=True, exist_ok=True)
-            write_json_atomic(out / CONFIG_NAME, self.resolved_config)
+            atomic_write_json(out / CONFIG_NAME, to_jsonable(self.resolved_config))
         if not resume and writes:
             self.metrics.load(0)
 
