@@ -127,15 +127,31 @@ def eval_cmd(
     val_size: Annotated[int | None, typer.Option(help="Evaluate the first N validation "
                                                       "scenes only.")] = None,
     progress: ProgressOpt = True,
+    data: Annotated[Path | None, typer.Option(help="WOMD shards: evaluate a womd pair "
+                                                   "(Table 2) instead.")] = None,
+    futures: Annotated[Path | None, typer.Option(help="WOMD: futures.parquet of `rap synth` "
+                                                      "(truth columns).")] = None,
+    reference_samples: Annotated[int, typer.Option(help="WOMD: unbiased samples of the "
+                                                        "reference CVaR.")] = 256,
+    plot: Annotated[bool, typer.Option(help="WOMD: also plot risk error vs samples.")] = False,
+    batch_size: Annotated[int, typer.Option(help="WOMD: scenes per forward pass.")] = 32,
+    seed: Annotated[int, typer.Option(help="WOMD: seed of the latent samples.")] = 0,
 ) -> None:
-    """Table 3: minFDE(16), FDE(1), risk error(4) and |error|(4) on the validation set."""
+    """Table 3 (didactic) or, with --data, Table 2 on WOMD shards (rapcli/womd_eval_cmds.py)."""
     import dataclasses
 
     from models.didactic.table3 import run_table3
     from models.training.checkpoint import CheckpointError
 
-    resolved = _load(preset, eval__val_size=val_size)
     sigmas = list(sigma or []) + list(more_sigmas or [])
+    if data is not None:
+        from rapcli.womd_eval_cmds import womd_eval
+
+        womd_eval(cvae, biaser, data, out, sigmas, reference_samples=reference_samples,
+                  futures=futures, plot=plot, batch_size=batch_size, seed=seed,
+                  progress=progress)
+        return
+    resolved = _load(preset, eval__val_size=val_size)
     if sigmas:
         try:
             resolved = dataclasses.replace(

@@ -16,6 +16,7 @@ EXPECTED = {
     "eval": None,
     "plan": None,
     "didactic": None,
+    "forecast": None,
     "train": {"cvae", "biaser"},
     "plot": {
         "scene",
@@ -25,8 +26,9 @@ EXPECTED = {
         "planner-cost",
         "planner-time",
         "ttc-map",
+        "forecast",
     },
-    "bench": {"preprocess", "planner"},
+    "bench": {"preprocess", "planner", "forecast"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }

@@ -1,0 +1,192 @@
+"""Inference benchmark of a trained WOMD forecaster: latency per number of samples, peak memory.
+
+The design goal (issue 8, DESIGN.md section 3): the scene context is encoded once per scene,
+so drawing 16 samples should cost at most 1.5x drawing one. The benchmark times a whole
+forecast call (encode the scene + draw S samples) at batch 1 for each S, prints the ratio to
+the one-sample call of the same run, and measures the peak memory of a 20-sample call:
+`torch.cuda.max_memory_allocated` on CUDA; on the CPU the peak resident set size above the
+level before the call (Linux VmHWM after resetting it through /proc/self/clear_refs), with
+tracemalloc's peak of Python-level allocations beside it.
+"""
+
+from __future__ import annotations
+
+import resource
+import statistics
+import time
+import tracemalloc
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from models.womd.forecast_api import Forecaster, make_generator
+from preprocess.data.loader import SampleBatch
+
+
+@dataclass
+class InferenceBenchResult:
+    """Latency and memory figures of one run (milliseconds, mebibytes)."""
+
+    device: str
+    sigma: float | None
+    repeats: int
+    sample_counts: list[int]
+    latency_ms_median: dict[int, float]
+    latency_ms_min: dict[int, float]
+    ratio_to_one_sample: dict[int, float]
+    goal_16_over_1: float = 1.5
+    memory_samples: int = 20
+    peak_memory_mib: float | None = None
+    peak_memory_kind: str = ""
+    python_peak_mib: float | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict (int keys as strings)."""
+        out = asdict(self)
+        for key in ("latency_ms_median", "latency_ms_min", "ratio_to_one_sample"):
+            out[key] = {str(k): v for k, v in out[key].items()}
+        return out
+
+    def lines(self) -> list[str]:
+        """Human-readable summary lines."""
+        out = [f"device {self.device}, batch 1, sigma {self.sigma}, {self.repeats} repeats "
+               "(encode + sample, median):"]
+        for s in self.sample_counts:
+            out.append(f"  {s:4d} samples: {self.latency_ms_median[s]:8.2f} ms "
+                       f"(min {self.latency_ms_min[s]:.2f}), "
+                       f"{self.ratio_to_one_sample[s]:.2f}x one sample")
+        if 16 in self.ratio_to_one_sample:
+            ratio = self.ratio_to_one_sample[16]
+            verdict = "met" if ratio <= self.goal_16_over_1 else "MISSED"
+            out.append(f"  16 / 1 samples: {ratio:.2f}x (goal <= {self.goal_16_over_1}x: "
+                       f"{verdict})")
+        if self.peak_memory_mib is not None:
+            out.append(f"  peak memory, {self.memory_samples} samples: "
+                       f"{self.peak_memory_mib:.1f} MiB ({self.peak_memory_kind})")
+        if self.python_peak_mib is not None:
+            out.append(f"  Python-level peak (tracemalloc): {self.python_peak_mib:.2f} MiB")
+        out += [f"  note: {n}" for n in self.notes]
+        return out
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+@torch.no_grad()
+def _forecast_once(forecaster: Forecaster, batch: Any, samples: int, sigma: float | None,
+                   generator: torch.Generator) -> None:
+    ctx = forecaster.encode(batch)
+    forecaster.sample(ctx, batch, samples, sigma=sigma, generator=generator)
+
+
+def _read_status_kib(name: str) -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(name + ":"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _reset_rss_peak() -> bool:
+    """Reset the kernel's resident-set high-water mark (Linux 4.0+); False when not possible."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return False
+    return True
+
+
+def _measure_memory(forecaster: Forecaster, batch: Any, samples: int, sigma: float | None,
+                    generator: torch.Generator, result: InferenceBenchResult) -> None:
+    device = forecaster.device
+    if device.type == "cuda":
+        _sync(device)
+        torch.cuda.reset_peak_memory_stats(device)
+        before = torch.cuda.memory_allocated(device)
+        _forecast_once(forecaster, batch, samples, sigma, generator)
+        _sync(device)
+        peak = torch.cuda.max_memory_allocated(device)
+        result.peak_memory_mib = (peak - before) / 2**20
+        result.peak_memory_kind = (f"torch.cuda.max_memory_allocated above the "
+                                   f"{before / 2**20:.1f} MiB held before the call")
+        return
+    tracemalloc.start()
+    reset = _reset_rss_peak()
+    before_kib = _read_status_kib("VmRSS")
+    _forecast_once(forecaster, batch, samples, sigma, generator)
+    hwm_kib = _read_status_kib("VmHWM")
+    _, py_peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    result.python_peak_mib = py_peak / 2**20
+    if reset and before_kib is not None and hwm_kib is not None:
+        result.peak_memory_mib = (hwm_kib - before_kib) / 1024
+        result.peak_memory_kind = (f"peak RSS above the {before_kib / 1024:.0f} MiB resident "
+                                   "before the call (VmHWM)")
+    else:
+        result.peak_memory_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        result.peak_memory_kind = "process max RSS since start (ru_maxrss; VmHWM not resettable)"
+        result.notes.append("peak RSS could not be reset: the figure includes everything the "
+                            "process held before")
+
+
+def bench_forecast(
+    forecaster: Forecaster,
+    scene: SampleBatch,
+    sample_counts: Sequence[int] = (1, 16, 256),
+    repeats: int = 20,
+    warmup: int = 3,
+    memory_samples: int = 20,
+    sigma: float | None = None,
+    seed: int = 0,
+) -> InferenceBenchResult:
+    """Time forecast calls at batch 1 and measure the peak memory of one call.
+
+    Args:
+        forecaster: trained forecaster.
+        scene: a batch of one sample.
+        sample_counts: numbers of samples S to time; 1 must be among them (the baseline).
+        repeats: timed calls per S (the median is reported).
+        warmup: untimed calls per S before timing.
+        memory_samples: S of the memory measurement.
+        sigma: None for unbiased samples, else the biased encoder's risk level.
+        seed: seed of the latent draws.
+    """
+    if 1 not in sample_counts:
+        raise ValueError(f"sample_counts: must include 1 (the baseline), got {list(sample_counts)}")
+    if repeats < 1 or warmup < 0:
+        raise ValueError(f"repeats must be >= 1 and warmup >= 0, got {repeats}, {warmup}")
+    if len(scene) != 1:
+        raise ValueError(f"scene: the benchmark runs at batch 1, got {len(scene)} samples")
+    device = forecaster.device
+    batch = scene.to(device)
+    generator = make_generator(device, seed)
+    medians: dict[int, float] = {}
+    minima: dict[int, float] = {}
+    for s in sample_counts:
+        for _ in range(warmup):
+            _forecast_once(forecaster, batch, s, sigma, generator)
+        _sync(device)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            _forecast_once(forecaster, batch, s, sigma, generator)
+            _sync(device)
+            times.append((time.perf_counter() - start) * 1e3)
+        medians[s] = statistics.median(times)
+        minima[s] = min(times)
+    result = InferenceBenchResult(
+        device=str(device), sigma=sigma, repeats=repeats, sample_counts=list(sample_counts),
+        latency_ms_median=medians, latency_ms_min=minima,
+        ratio_to_one_sample={s: medians[s] / medians[1] for s in sample_counts},
+        memory_samples=memory_samples,
+    )
+    _measure_memory(forecaster, batch, memory_samples, sigma, generator, result)
+    return result

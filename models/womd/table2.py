@@ -1,0 +1,494 @@
+"""Table 2 of the paper (section 5.4): forecasting and risk estimation on WOMD-format shards.
+
+Rows: a constant-velocity baseline, the unbiased CVAE, and RAP (the biased encoder) at each
+sigma. Columns, each a mean +- standard error over the evaluated agents:
+- minFDE(16): smallest final-step error of 16 samples;
+- FDE(1): final-step error of one sample, averaged over those same 16 samples (an unbiased
+  estimate of the single-sample FDE with less variance than one draw);
+- risk error(4): mean cost of 4 biased samples minus the reference risk, the CVaR_sigma of
+  ``reference_samples`` (256) unbiased samples; risk abs error(4) its absolute value.
+With re-simulated futures (`--futures`), the truth columns: the true CVaR_sigma of the
+futures' costs (same TTC cost against the ego's ground-truth future, in the batch frame),
+the error of RAP's 4-sample estimate and of the unbiased CVAE's 4-sample Monte-Carlo CVaR
+against it, with 95% intervals in the files.
+
+Agents whose final ground-truth step is invalid are excluded from every column (WOMD's rule)
+and counted. The scene context is encoded once per batch and reused by every draw.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+from collections.abc import Iterable
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from models.baselines import constant_velocity_batch
+from models.evaluation import (
+    MeanStderr,
+    compute_fde,
+    compute_min_fde,
+    compute_risk_error,
+    mean_and_stderr,
+)
+from models.risk import cvar
+from models.womd.forecast_api import Forecaster, make_generator
+from models.womd.futures_truth import FuturesIndex, join_truth
+from models.womd.metrics import (
+    compute_mc_cvar_error,
+    has_valid_final_step,
+    intervals_apart,
+    normal_interval,
+    risk_error_curves,
+    sample_counts,
+    summarise_curve,
+)
+from preprocess.data.loader import PREDICTED_ROW, SampleBatch
+from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
+
+BASE_COLUMNS: Final[tuple[str, ...]] = ("min_fde", "fde", "risk_error", "risk_abs_error")
+TRUTH_COLUMNS: Final[tuple[str, ...]] = (
+    "true_cvar", "rap_true_error", "rap_true_abs_error", "cvae_true_error",
+    "cvae_true_abs_error",
+)  # fmt: skip
+MODEL_CV: Final[str] = "constant velocity"
+MODEL_CVAE: Final[str] = "unbiased CVAE"
+MODEL_RAP: Final[str] = "RAP"
+EXCLUSION_RULE: Final[str] = (
+    "agents whose final ground-truth step is invalid are excluded from every column "
+    "(as WOMD's official motion metrics skip them)"
+)
+
+
+@dataclass
+class Table2Config:
+    """Settings of a Table 2 evaluation.
+
+    Attributes:
+        sigmas: risk levels of the RAP rows, each in [0, 1].
+        min_fde_samples: samples of minFDE (and of the FDE(1) average).
+        risk_samples: biased samples whose mean cost estimates the risk (4 in the paper).
+        reference_samples: unbiased samples of the reference CVaR (256 by default).
+        batch_size: scenes per forward pass.
+        seed: seed of every latent draw.
+        plot: also compute the risk-error-vs-number-of-samples curves and figure.
+        curve_max_samples: largest number of samples of the curves.
+        curve_max_scenes: the curves use the first this-many evaluated scenes.
+    """
+
+    sigmas: tuple[float, ...] = (0.0, 0.3, 0.5, 0.8, 0.95, 1.0)
+    min_fde_samples: int = 16
+    risk_samples: int = 4
+    reference_samples: int = 256
+    batch_size: int = 32
+    seed: int = 0
+    plot: bool = False
+    curve_max_samples: int = 256
+    curve_max_scenes: int = 1000
+
+    def __post_init__(self) -> None:
+        self.sigmas = tuple(float(s) for s in self.sigmas)
+        if not self.sigmas:
+            raise ValueError("Table2Config.sigmas (--sigma): give at least one risk level")
+        bad = [s for s in self.sigmas if not 0.0 <= s <= 1.0]
+        if bad:
+            raise ValueError(f"Table2Config.sigmas (--sigma): each must lie in [0, 1], got {bad}")
+        if len(set(self.sigmas)) != len(self.sigmas):
+            raise ValueError(f"Table2Config.sigmas (--sigma): repeated value in {self.sigmas}")
+        for name in ("min_fde_samples", "risk_samples", "reference_samples", "batch_size",
+                     "curve_max_samples", "curve_max_scenes"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ValueError(f"Table2Config.{name} must be an int >= 1, got {value!r}")
+
+
+@dataclass
+class Table2Row:
+    """One row: ``sigma`` None for the baseline and the unbiased CVAE.
+
+    ``stats`` maps a column key (BASE_COLUMNS, TRUTH_COLUMNS) to its summary, None where
+    the column does not apply to the row.
+    """
+
+    model: str
+    sigma: float | None
+    stats: dict[str, MeanStderr | None]
+
+    def as_dict(self) -> dict[str, Any]:
+        """Flat CSV/JSON row: mean, stderr and 95% interval of every column, and n."""
+        out: dict[str, Any] = {"model": self.model, "sigma": self.sigma}
+        for key, value in self.stats.items():
+            lo, hi = normal_interval(value) if value is not None else (None, None)
+            out[f"{key}_mean"] = None if value is None else value.mean
+            out[f"{key}_stderr"] = None if value is None else value.stderr
+            out[f"{key}_ci95_lo"] = lo
+            out[f"{key}_ci95_hi"] = hi
+            out[f"{key}_n"] = None if value is None else value.n
+        return out
+
+
+@dataclass
+class Table2Counts:
+    """How many scenes were read, excluded and evaluated (and had truth)."""
+
+    scenes_read: int = 0
+    excluded_no_final_step: int = 0
+    evaluated: int = 0
+    with_truth: int = 0
+    truth_role_mismatch: int = 0
+    truth_no_row: int = 0
+
+
+@dataclass
+class Table2Result:
+    """Rows, counts and (with ``plot``) the risk-vs-samples curves."""
+
+    rows: list[Table2Row]
+    counts: Table2Counts
+    with_truth: bool
+    curves: dict[str, Any] | None = None
+    truth_comparison: dict[str, Any] = field(default_factory=dict)
+
+
+def column_titles(config: Table2Config, with_truth: bool) -> dict[str, str]:
+    """Column key -> title, with the sample counts of the config."""
+    k, r = config.min_fde_samples, config.risk_samples
+    titles = {"min_fde": f"minFDE({k})", "fde": "FDE(1)", "risk_error": f"risk error({r})",
+              "risk_abs_error": f"risk abs error({r})"}
+    if with_truth:
+        titles |= {"true_cvar": "true CVaR", "rap_true_error": f"RAP error vs true({r})",
+                   "rap_true_abs_error": f"RAP abs error vs true({r})",
+                   "cvae_true_error": f"CVAE CVaR error vs true({r})",
+                   "cvae_true_abs_error": f"CVAE CVaR abs error vs true({r})"}
+    return titles
+
+
+def select(batch: SampleBatch, mask: np.ndarray) -> SampleBatch:
+    """Keep the samples of ``batch`` where ``mask`` (B,) is True."""
+    out: dict[str, Any] = {}
+    for f in fields(SampleBatch):
+        value = getattr(batch, f.name)
+        out[f.name] = [v for v, m in zip(value, mask, strict=True) if m] if isinstance(
+            value, list) else value[mask]
+    return SampleBatch(**out)
+
+
+class _Collector:
+    """Per-scene values of every (row, column), concatenated at the end."""
+
+    def __init__(self) -> None:
+        self.values: dict[tuple[str, str], list[Tensor]] = {}
+
+    def add(self, row: str, column: str, value: Tensor) -> None:
+        self.values.setdefault((row, column), []).append(value.detach().double().cpu())
+
+    def stat(self, row: str, column: str) -> MeanStderr | None:
+        parts = self.values.get((row, column))
+        if not parts:
+            return None
+        joined = torch.cat(parts)
+        return mean_and_stderr(joined) if joined.numel() else None
+
+
+def _rap_key(sigma: float) -> str:
+    return f"{sigma:g}"
+
+
+@torch.no_grad()
+def evaluate_table2(
+    forecaster: Forecaster,
+    batches: Iterable[SampleBatch],
+    config: Table2Config,
+    futures: FuturesIndex | None = None,
+    progress: bool = True,
+) -> Table2Result:
+    """Compute the rows of Table 2 over the batches.
+
+    Args:
+        forecaster: trained forecaster with a biased encoder.
+        batches: loader batches in stored roles (row 0 predicted agent, row 1 ego).
+        config: sigmas, sample counts, seed.
+        futures: re-simulated futures for the truth columns, or None.
+        progress: a progress bar over batches.
+
+    Returns:
+        The table, the counts and (with ``config.plot``) the curves.
+    """
+    if not forecaster.has_biaser:
+        raise ValueError("--biaser: Table 2's RAP rows need a trained biased encoder")
+    generator = make_generator(forecaster.device, config.seed)
+    counts = Table2Counts()
+    col = _Collector()
+    curve_parts: dict[str, dict[str, list[Tensor]]] = {}
+    counts_axis = sample_counts(config.curve_max_samples)
+    for batch in tqdm(batches, desc="table 2", unit="batch", disable=not progress,
+                      file=sys.stderr, leave=False):
+        counts.scenes_read += len(batch)
+        keep = has_valid_final_step(
+            torch.from_numpy(np.asarray(batch.agent_valid[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:]))
+        ).numpy()
+        counts.excluded_no_final_step += int((~keep).sum())
+        if not keep.any():
+            continue
+        sub = select(batch, keep)
+        counts.evaluated += len(sub)
+        tb = sub.to(forecaster.device)
+        gt = tb.agent_states[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:, :2].float()
+        ctx = forecaster.encode(tb)
+
+        def draw(n: int, sigma: float | None, tb: Any = tb, ctx: Any = ctx) -> Tensor:
+            return forecaster.sample(ctx, tb, n, sigma=sigma, generator=generator).float()
+
+        cv = constant_velocity_batch(tb)[:, None].float()
+        col.add(MODEL_CV, "min_fde", compute_min_fde(cv, gt))
+        col.add(MODEL_CV, "fde", compute_fde(cv, gt))
+        unbiased = draw(config.min_fde_samples, None)
+        col.add(MODEL_CVAE, "min_fde", compute_min_fde(unbiased, gt))
+        col.add(MODEL_CVAE, "fde", compute_fde(unbiased, gt))
+        reference_costs = forecaster.cost(tb, draw(config.reference_samples, None)).double()
+
+        has_truth = None
+        if futures is not None:
+            join = join_truth(sub, futures)
+            counts.with_truth += int(join.has_truth.sum())
+            counts.truth_role_mismatch += int(join.role_mismatch.sum())
+            counts.truth_no_row += int(join.no_row.sum())
+            has_truth = torch.from_numpy(join.has_truth).to(forecaster.device)
+            true_futures = torch.from_numpy(join.futures_xy_m).to(forecaster.device).float()
+            true_costs = forecaster.cost(tb, true_futures).double()[has_truth]
+            cvae_costs = forecaster.cost(tb, draw(config.risk_samples, None)).double()[has_truth]
+
+        want_curve = config.plot and counts.evaluated - len(sub) < config.curve_max_scenes
+        if want_curve:
+            curve_unbiased = forecaster.cost(tb, draw(config.curve_max_samples, None)).double()
+
+        for sigma in config.sigmas:
+            key = _rap_key(sigma)
+            biased = draw(config.min_fde_samples, sigma)
+            col.add(key, "min_fde", compute_min_fde(biased, gt))
+            col.add(key, "fde", compute_fde(biased, gt))
+            biased_costs = forecaster.cost(tb, draw(config.risk_samples, sigma)).double()
+            reference = cvar(reference_costs, sigma)
+            err = compute_risk_error(biased_costs, reference)
+            col.add(key, "risk_error", err)
+            col.add(key, "risk_abs_error", err.abs())
+            if has_truth is not None and bool(has_truth.any()):
+                true_risk = cvar(true_costs, sigma)
+                col.add(key, "true_cvar", true_risk)
+                rap_err = compute_risk_error(biased_costs[has_truth], true_risk)
+                col.add(key, "rap_true_error", rap_err)
+                col.add(key, "rap_true_abs_error", rap_err.abs())
+                cvae_err = compute_mc_cvar_error(cvae_costs, sigma, true_risk)
+                col.add(key, "cvae_true_error", cvae_err)
+                col.add(key, "cvae_true_abs_error", cvae_err.abs())
+            if want_curve:
+                curve_biased = forecaster.cost(tb, draw(config.curve_max_samples, sigma))
+                curves = risk_error_curves(curve_biased.double(), curve_unbiased, reference,
+                                           sigma, counts_axis)
+                for label, errors in curves.items():
+                    curve_parts.setdefault(key, {}).setdefault(label, []).append(errors.cpu())
+    if counts.evaluated == 0:
+        raise ValueError(
+            f"--data: no agent to evaluate ({counts.scenes_read} scenes read, "
+            f"{counts.excluded_no_final_step} without a valid final ground-truth step)"
+        )
+    return _assemble(col, config, counts, futures is not None, curve_parts, counts_axis)
+
+
+def _assemble(
+    col: _Collector,
+    config: Table2Config,
+    counts: Table2Counts,
+    with_truth: bool,
+    curve_parts: dict[str, dict[str, list[Tensor]]],
+    counts_axis: list[int],
+) -> Table2Result:
+    columns = BASE_COLUMNS + (TRUTH_COLUMNS if with_truth else ())
+    rows = [Table2Row(MODEL_CV, None, {c: col.stat(MODEL_CV, c) for c in columns}),
+            Table2Row(MODEL_CVAE, None, {c: col.stat(MODEL_CVAE, c) for c in columns})]
+    rows += [Table2Row(MODEL_RAP, s, {c: col.stat(_rap_key(s), c) for c in columns})
+             for s in config.sigmas]
+    result = Table2Result(rows=rows, counts=counts, with_truth=with_truth)
+    if with_truth:
+        result.truth_comparison = _truth_comparison(rows)
+    if curve_parts:
+        result.curves = {"counts": counts_axis, "reference_samples": config.reference_samples,
+                         "n_scenes": 0, "sigmas": {}}
+        for key, labels in curve_parts.items():
+            joined = {label: torch.cat(parts, dim=-1)[:, : config.curve_max_scenes]
+                      for label, parts in labels.items()}
+            result.curves["n_scenes"] = int(next(iter(joined.values())).shape[-1])
+            result.curves["sigmas"][key] = {label: summarise_curve(errors)
+                                            for label, errors in joined.items()}
+    return result
+
+
+def _truth_comparison(rows: list[Table2Row]) -> dict[str, Any]:
+    """Per sigma: is RAP's |error| vs the truth below the CVAE's, with the 95% intervals apart."""
+    out: dict[str, Any] = {}
+    for row in rows:
+        rap, cvae = row.stats.get("rap_true_abs_error"), row.stats.get("cvae_true_abs_error")
+        if row.sigma is None or rap is None or cvae is None:
+            continue
+        rap_ci, cvae_ci = normal_interval(rap), normal_interval(cvae)
+        out[_rap_key(row.sigma)] = {
+            "rap_abs_error_ci95": list(rap_ci), "cvae_abs_error_ci95": list(cvae_ci),
+            "rap_closer": rap.mean < cvae.mean, "intervals_apart": intervals_apart(rap_ci, cvae_ci),
+        }
+    return out
+
+
+def _cell(value: MeanStderr | None) -> str:
+    return "-" if value is None else value.format()
+
+
+def table_cells(
+    result: Table2Result, config: Table2Config, keys: tuple[str, ...] | None = None
+) -> tuple[list[str], list[list[str]]]:
+    """Header and body cells (strings) of the table, shared by screen, Markdown and LaTeX.
+
+    Args:
+        result: the evaluated table.
+        config: gives the sample counts of the titles.
+        keys: the columns to show (default: all of the result); rows with none of them are
+            left out.
+    """
+    titles = column_titles(config, result.with_truth)
+    if keys is not None:
+        titles = {k: v for k, v in titles.items() if k in keys}
+    header = ["model", "sigma", *titles.values()]
+    body = [[row.model, "-" if row.sigma is None else f"{row.sigma:g}",
+             *(_cell(row.stats.get(key)) for key in titles)] for row in result.rows
+            if any(row.stats.get(key) is not None for key in titles)]
+    return header, body
+
+
+def to_markdown(result: Table2Result, config: Table2Config) -> str:
+    """GitHub Markdown table plus a line on the counts."""
+    header, body = table_cells(result, config)
+    lines = ["| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines += ["| " + " | ".join(cells) + " |" for cells in body]
+    return "\n".join(lines) + "\n\n" + counts_sentence(result) + "\n"
+
+
+def to_latex(result: Table2Result, config: Table2Config) -> str:
+    """Render a LaTeX ``tabular`` (booktabs), cells mean and standard error."""
+    header, body = table_cells(result, config)
+
+    def tex(cell: str) -> str:
+        return cell.replace("+-", "$\\pm$").replace("_", "\\_")
+
+    lines = ["\\begin{tabular}{ll" + "r" * (len(header) - 2) + "}", "\\toprule",
+             " & ".join(tex(h) for h in header) + " \\\\", "\\midrule"]
+    lines += [" & ".join(tex(c) for c in cells) + " \\\\" for cells in body]
+    lines += ["\\bottomrule", "\\end{tabular}", f"% {counts_sentence(result)}"]
+    return "\n".join(lines) + "\n"
+
+
+def counts_sentence(result: Table2Result) -> str:
+    """One sentence stating how many agents were read, excluded (and why) and evaluated."""
+    c = result.counts
+    text = (f"{c.evaluated} agents evaluated of {c.scenes_read} read; "
+            f"{c.excluded_no_final_step} excluded: {EXCLUSION_RULE}.")
+    if result.with_truth:
+        text += (f" Truth columns over the {c.with_truth} agents with re-simulated futures "
+                 f"({c.truth_role_mismatch} rows whose futures belong to another agent and "
+                 f"{c.truth_no_row} without a futures row left out).")
+    return text
+
+
+def write_table2(
+    result: Table2Result, config: Table2Config, out_dir: Path, resolved: dict[str, Any]
+) -> list[Path]:
+    """Write table2.csv/.json/.md/.tex and config.json atomically; return the paths."""
+    from models.training.config_io import to_jsonable
+    from rapio.atomic import atomic_write_json, atomic_write_text
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    flat = [row.as_dict() for row in result.rows]
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(flat[0]))
+    writer.writeheader()
+    writer.writerows(flat)
+    paths = [out_dir / name for name in
+             ("table2.csv", "table2.json", "table2.md", "table2.tex", "config.json")]
+    atomic_write_text(paths[0], buffer.getvalue())
+    atomic_write_json(paths[1], to_jsonable({
+        "columns": column_titles(config, result.with_truth), "rows": flat,
+        "counts": result.counts, "exclusion_rule": EXCLUSION_RULE,
+        "truth_comparison": result.truth_comparison or None,
+    }))
+    atomic_write_text(paths[2], to_markdown(result, config))
+    atomic_write_text(paths[3], to_latex(result, config))
+    atomic_write_json(paths[4], to_jsonable(resolved))
+    return paths
+
+
+def run_table2(
+    cvae_dir: Path,
+    biaser_dir: Path,
+    data: Path | list[Path],
+    out_dir: Path,
+    config: Table2Config,
+    futures_path: Path | None = None,
+    device: str | None = None,
+    progress: bool = True,
+    forecaster: Forecaster | None = None,
+) -> tuple[Table2Result, list[Path]]:
+    """`rap eval` on WOMD shards: check inputs, load the pair, evaluate, write the files.
+
+    Inputs are checked before anything is loaded or written (a bad --data or --futures
+    leaves ``out_dir`` untouched).
+
+    Args:
+        cvae_dir: `rap train cvae` folder (womd preset).
+        biaser_dir: `rap train biaser` folder trained on that CVAE.
+        data: shard folder or files.
+        out_dir: where table2.* and config.json (and with --plot risk_vs_samples.png) go.
+        config: evaluation settings.
+        futures_path: `futures.parquet` of `rap synth` for the truth columns, or None.
+        device: torch device, None for CUDA when available.
+        progress: progress bars.
+        forecaster: an already loaded forecaster (tests); the folders are then only recorded.
+
+    Returns:
+        The result and the written paths.
+    """
+    from models.womd.forecast_api import check_data_source, load_forecaster
+    from models.womd.futures_truth import read_futures
+    from preprocess.data.loader import RoleAssignment, iter_batches
+
+    shards = check_data_source(data)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out: {out_dir} exists and is not a folder")
+    futures = read_futures(futures_path) if futures_path is not None else None
+    if forecaster is None:
+        forecaster = load_forecaster(cvae_dir, biaser_dir, device=device)
+    batches = iter_batches(shards, batch_size=config.batch_size, roles=RoleAssignment.STORED)
+    result = evaluate_table2(forecaster, batches, config, futures, progress=progress)
+    resolved = {
+        "phase": "eval", "family": "womd", "eval": config, "cvae": str(cvae_dir),
+        "biaser": str(biaser_dir), "data": [str(p) for p in shards],
+        "futures": None if futures_path is None else str(futures_path),
+        "futures_resamples": None if futures is None else futures.num_resamples,
+        "device": str(forecaster.device), "model_config": getattr(forecaster, "config", None),
+        "counts": result.counts, "exclusion_rule": EXCLUSION_RULE,
+    }  # fmt: skip
+    paths = write_table2(result, config, out_dir, resolved)
+    if result.curves is not None:
+        from models.womd.plots import plot_risk_vs_samples
+        from rapio.atomic import atomic_write_json
+
+        png = out_dir / "risk_vs_samples.png"
+        plot_risk_vs_samples(result.curves, png)
+        atomic_write_json(png.with_suffix(".json"), result.curves)
+        paths += [png, png.with_suffix(".json")]
+    return result, paths

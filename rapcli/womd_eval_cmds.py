@@ -1,0 +1,203 @@
+"""Commands of the WOMD evaluation: Table 2, the forecast figure, forecasts, the benchmark.
+
+`rap eval --data ...` (the WOMD path of `rap eval`, dispatched from rapcli/didactic_cmds.py
+when --data is given), `rap plot forecast`, `rap forecast`, `rap bench forecast`.
+
+Each command converts its arguments and calls one library function; torch and matplotlib
+are imported inside the functions so that `rap --help` stays fast. Bad input ends with one
+line naming the option and exit code 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, NoReturn
+
+import typer
+
+from rapcli.apps import app, bench_app, plot_app
+
+if TYPE_CHECKING:
+    from models.womd.table2 import Table2Config, Table2Result
+
+CvaeOpt = Annotated[Path, typer.Option(help="Folder written by `rap train cvae` (womd preset).")]
+BiaserOpt = Annotated[Path, typer.Option(help="Folder written by `rap train biaser`.")]
+OptBiaserOpt = Annotated[
+    Path | None, typer.Option(help="Folder written by `rap train biaser` (needed for --sigma).")
+]
+DataOpt = Annotated[Path, typer.Option(help="Shard folder (or file) written by `rap preprocess`.")]
+IndexOpt = Annotated[int, typer.Option(help="Sample position over the shards (0-based).")]
+FuturesOpt = Annotated[
+    Path | None, typer.Option(help="futures.parquet of `rap synth generate --resample K`.")
+]
+DeviceOpt = Annotated[str | None, typer.Option(help="cpu, cuda, cuda:1... (default: CUDA when "
+                                                    "available).")]
+SeedOpt = Annotated[int, typer.Option(help="Seed of the latent samples.")]
+
+
+def _fail(exc: BaseException) -> NoReturn:
+    message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    typer.secho(f"error: {message}", err=True, fg=typer.colors.RED)
+    raise typer.Exit(code=2)
+
+
+def _print_table(result: Table2Result, config: Table2Config) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    from models.womd.table2 import BASE_COLUMNS, TRUTH_COLUMNS, counts_sentence, table_cells
+
+    console = Console()
+    parts = [(f"Table 2 ({result.counts.evaluated} agents)", BASE_COLUMNS)]
+    if result.with_truth:
+        parts.append((f"Against the re-simulated truth ({result.counts.with_truth} agents)",
+                      TRUTH_COLUMNS))
+    for title, keys in parts:
+        header, body = table_cells(result, config, keys)
+        table = Table(title=title)
+        for name in header:
+            table.add_column(name)
+        for cells in body:
+            table.add_row(*cells)
+        console.print(table)
+    console.print(counts_sentence(result))
+    for sigma, verdict in result.truth_comparison.items():
+        console.print(f"sigma {sigma}: RAP closer to the truth than the CVAE's MC CVaR: "
+                      f"{verdict['rap_closer']}; 95% intervals apart: "
+                      f"{verdict['intervals_apart']}")
+
+
+def womd_eval(
+    cvae: Path,
+    biaser: Path,
+    data: Path,
+    out: Path,
+    sigmas: list[float],
+    reference_samples: int = 256,
+    futures: Path | None = None,
+    plot: bool = False,
+    batch_size: int = 32,
+    seed: int = 0,
+    device: str | None = None,
+    progress: bool = True,
+) -> None:
+    """`rap eval` on WOMD shards (Table 2): called by `rap eval` when --data is given."""
+    from models.womd.table2 import Table2Config, run_table2
+
+    try:
+        config = Table2Config(
+            sigmas=tuple(sigmas) if sigmas else Table2Config.sigmas,
+            reference_samples=reference_samples, batch_size=batch_size, seed=seed, plot=plot,
+        )
+        result, paths = run_table2(cvae, biaser, data, out, config, futures_path=futures,
+                                   device=device, progress=progress)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    _print_table(result, config)
+    for path in paths:
+        typer.echo(f"wrote {path}")
+
+
+@plot_app.command("forecast")
+def plot_forecast_cmd(
+    cvae: CvaeOpt,
+    biaser: BiaserOpt,
+    data: DataOpt,
+    out: Annotated[Path, typer.Option(help="PNG to write (the plotted numbers go beside it "
+                                           "as .json).")],
+    index: IndexOpt = 0,
+    sigma: Annotated[float, typer.Option(help="Risk level of the biased panel.")] = 0.95,
+    samples: Annotated[int, typer.Option(help="Forecasts per panel.")] = 16,
+    futures: FuturesOpt = None,
+    seed: SeedOpt = 0,
+    device: DeviceOpt = None,
+) -> None:
+    """Scene figure: lanes grey, past black, truth green, forecasts red by cost, ego blue."""
+    from models.womd.forecast_api import load_forecaster, load_scene
+    from models.womd.futures_truth import read_futures
+    from models.womd.plots import plot_forecast_scene
+    from rapio.atomic import atomic_write_json
+
+    try:
+        scene = load_scene(data, index)
+        truth = read_futures(futures) if futures is not None else None
+        forecaster = load_forecaster(cvae, biaser, device=device)
+        numbers = plot_forecast_scene(forecaster, scene, out, sigma=sigma, num_samples=samples,
+                                      futures=truth, seed=seed)
+        atomic_write_json(out.with_suffix(".json"), numbers)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    typer.echo(f"wrote {out} and {out.with_suffix('.json')}")
+
+
+@app.command("forecast")
+def forecast_cmd(
+    cvae: CvaeOpt,
+    data: DataOpt,
+    out: Annotated[Path, typer.Option(help="FILE.json (nested) or FILE.parquet (one row per "
+                                           "sample), world coordinates.")],
+    biaser: OptBiaserOpt = None,
+    index: IndexOpt = 0,
+    sigma: Annotated[float | None, typer.Option(help="Risk level of the biased encoder; "
+                                                     "unbiased samples when omitted.")] = None,
+    samples: Annotated[int, typer.Option(help="Forecast samples.")] = 16,
+    seed: SeedOpt = 0,
+    device: DeviceOpt = None,
+) -> None:
+    """Forecast one scene's predicted agent and write the trajectories in world coordinates."""
+    from models.womd.forecast_api import (
+        forecast_world,
+        load_forecaster,
+        load_scene,
+        write_forecasts,
+    )
+
+    try:
+        if out.suffix.lower() not in (".json", ".parquet"):
+            raise ValueError(f"--out: {out} must end in .json or .parquet")
+        if samples < 1:
+            raise ValueError(f"--samples: must be >= 1, got {samples}")
+        scene = load_scene(data, index)
+        forecaster = load_forecaster(cvae, biaser, device=device)
+        forecasts = forecast_world(forecaster, scene, num_samples=samples, sigma=sigma, seed=seed)
+        write_forecasts(forecasts, out)
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    typer.echo(f"wrote {samples} forecasts of {forecasts.scenario_id[0]} track "
+               f"{int(forecasts.agent_track_id[0])} to {out}")
+
+
+@bench_app.command("forecast")
+def bench_forecast_cmd(
+    cvae: CvaeOpt,
+    data: DataOpt,
+    biaser: OptBiaserOpt = None,
+    index: IndexOpt = 0,
+    sigma: Annotated[float | None, typer.Option(help="Time biased samples at this risk "
+                                                     "level (needs --biaser).")] = None,
+    repeats: Annotated[int, typer.Option(help="Timed calls per number of samples.")] = 20,
+    threads: Annotated[int | None, typer.Option(help="torch CPU threads (default: torch's "
+                                                     "choice).")] = None,
+    out: Annotated[Path | None, typer.Option(help="Also write the figures as JSON.")] = None,
+    device: DeviceOpt = None,
+) -> None:
+    """Inference latency at batch 1 for 1, 16, 256 samples (ratio to 1), peak memory at 20."""
+    import torch
+
+    from models.womd.bench_inference import bench_forecast
+    from models.womd.forecast_api import check_sigma, load_forecaster, load_scene
+    from rapio.atomic import atomic_write_json
+
+    try:
+        if threads is not None:
+            torch.set_num_threads(threads)
+        scene = load_scene(data, index)
+        forecaster = load_forecaster(cvae, biaser, device=device)
+        check_sigma(sigma, forecaster)
+        result = bench_forecast(forecaster, scene, repeats=repeats, sigma=sigma)
+        if out is not None:
+            atomic_write_json(out, result.as_dict() | {"torch_threads": torch.get_num_threads()})
+    except (ValueError, OSError) as exc:
+        _fail(exc)
+    for line in result.lines():
+        typer.echo(line)

@@ -1,0 +1,145 @@
+"""`rap eval --data`, `rap forecast`, `rap plot forecast`, `rap bench forecast` on the fixtures.
+
+The model is the deterministic stub (tests/models/womd_eval/stub.py), put in place of the
+checkpoint loader, so these tests check the commands' wiring, files and error handling.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from models.womd import forecast_api
+from preprocess.data.loader import load_samples
+from rapcli.main import app
+from tests.models.womd_eval.stub import StubForecaster, write_futures_file
+
+runner = CliRunner()
+
+
+@pytest.fixture()
+def stub_loader(monkeypatch: pytest.MonkeyPatch) -> None:
+    def load(cvae_dir: Path, biaser_dir: Path | None = None, device: str | None = None
+             ) -> StubForecaster:
+        return StubForecaster(has_biaser=biaser_dir is not None)
+
+    monkeypatch.setattr(forecast_api, "load_forecaster", load)
+
+
+@pytest.fixture(scope="module")
+def futures_file(fixture_shards: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("futures") / "futures.parquet"
+    write_futures_file(path, load_samples(fixture_shards), [0.0, 1.0, 2.0, 3.0])
+    return path
+
+
+def _eval_args(shards: Path, out: Path, *extra: str) -> list[str]:
+    return ["eval", "--cvae", "c", "--biaser", "b", "--data", str(shards), "--out", str(out),
+            "--sigma", "0", "0.95", "--reference-samples", "16", "--no-progress", *extra]
+
+
+def test_eval_writes_table2(stub_loader: None, fixture_shards: Path, futures_file: Path,
+                            tmp_path: Path) -> None:
+    out = tmp_path / "eval"
+    result = runner.invoke(app, _eval_args(fixture_shards, out, "--futures", str(futures_file),
+                                           "--plot"))
+    assert result.exit_code == 0, result.output
+    assert "Table 2" in result.output and "re-simulated truth" in result.output
+    for name in ("table2.csv", "table2.json", "table2.md", "table2.tex", "config.json",
+                 "risk_vs_samples.png", "risk_vs_samples.json"):
+        assert (out / name).is_file(), name
+    payload = json.loads((out / "table2.json").read_text())
+    counts = payload["counts"]
+    assert counts["scenes_read"] == 12
+    assert counts["evaluated"] + counts["excluded_no_final_step"] == 12
+    assert counts["with_truth"] == counts["evaluated"]
+    assert [r["sigma"] for r in payload["rows"]] == [None, None, 0.0, 0.95]
+    config = json.loads((out / "config.json").read_text())
+    assert config["eval"]["reference_samples"] == 16 and config["futures"] == str(futures_file)
+
+
+@pytest.mark.parametrize("case", ["bad-futures", "missing-data", "bad-sigma"],
+                         ids=["bad-futures", "missing-data", "bad-sigma"])
+def test_eval_bad_input_one_line_exit_2(stub_loader: None, fixture_shards: Path,
+                                        tmp_path: Path, case: str) -> None:
+    out = tmp_path / "eval"
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("garbage")
+    args = {
+        "bad-futures": _eval_args(fixture_shards, out, "--futures", str(bad)),
+        "missing-data": _eval_args(tmp_path / "nowhere", out),
+        "bad-sigma": _eval_args(fixture_shards, out)[:-1] + ["1.5", "--no-progress"],
+    }[case]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), result.output
+    assert "Traceback" not in result.output
+    assert not out.exists()  # nothing written
+
+
+@pytest.mark.parametrize("suffix", [".json", ".parquet"], ids=["json", "parquet"])
+def test_forecast_world_coordinates(stub_loader: None, fixture_shards: Path, tmp_path: Path,
+                                    suffix: str) -> None:
+    out = tmp_path / f"f{suffix}"
+    result = runner.invoke(app, ["forecast", "--cvae", "c", "--biaser", "b", "--data",
+                                 str(fixture_shards), "--index", "3", "--sigma", "0.5",
+                                 "--samples", "3", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    scene = forecast_api.load_scene(fixture_shards, 3)
+    # Stub sample 0 at sigma 0.5: the truth shifted by 51 m along the frame's x axis.
+    local = scene.agent_states[:, None, 0, 11:, :2].astype(np.float64) + [51.0, 0.0]
+    expected = scene.to_world(local)[0, 0]
+    if suffix == ".json":
+        payload = json.loads(out.read_text())
+        assert payload["frame"] == "world" and payload["sigma"] == 0.5
+        got = np.array(payload["scenes"][0]["samples"][0]["xy_m"])
+        assert payload["scenes"][0]["scenario_id"] == scene.scenario_id[0]
+    else:
+        table = pq.read_table(out)
+        assert table.num_rows == 3 and table.column("sample").to_pylist() == [0, 1, 2]
+        got = table.column("xy_m").combine_chunks().to_numpy_ndarray()[0]
+    valid = scene.agent_valid[0, 0, 11:]
+    np.testing.assert_allclose(got[valid], expected[valid], atol=1e-3)
+
+
+def test_forecast_errors(stub_loader: None, fixture_shards: Path, tmp_path: Path) -> None:
+    base = ["forecast", "--cvae", "c", "--data", str(fixture_shards)]
+    cases = [
+        (base + ["--index", "999", "--out", str(tmp_path / "f.json")], "--index"),
+        (base + ["--out", str(tmp_path / "f.txt")], "--out"),
+        (base + ["--sigma", "0.5", "--out", str(tmp_path / "f.json")], "--biaser"),
+    ]
+    for args, needle in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2 and needle in result.output, result.output
+
+
+def test_plot_forecast_with_futures(stub_loader: None, fixture_shards: Path,
+                                    futures_file: Path, tmp_path: Path) -> None:
+    out = tmp_path / "scene.png"
+    result = runner.invoke(app, ["plot", "forecast", "--cvae", "c", "--biaser", "b", "--data",
+                                 str(fixture_shards), "--index", "0", "--samples", "4",
+                                 "--futures", str(futures_file), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert out.stat().st_size > 10_000
+    numbers = json.loads(out.with_suffix(".json").read_text())
+    assert len(numbers["panels"]) == 3
+    true_costs = numbers["panels"]["re-simulated futures"]["costs"]
+    assert true_costs == pytest.approx([0.0, 1.0, 2.0, 3.0], abs=1e-3)
+
+
+def test_bench_forecast(stub_loader: None, fixture_shards: Path, tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    result = runner.invoke(app, ["bench", "forecast", "--cvae", "c", "--data",
+                                 str(fixture_shards), "--repeats", "2", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "16 / 1 samples" in result.output and "peak memory, 20 samples" in result.output
+    payload = json.loads(out.read_text())
+    assert set(payload["latency_ms_median"]) == {"1", "16", "256"}
+    assert payload["ratio_to_one_sample"]["1"] == 1.0
