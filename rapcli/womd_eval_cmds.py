@@ -73,7 +73,7 @@ def womd_eval(
     data: Path,
     out: Path,
     sigmas: list[float],
-    reference_samples: int = 256,
+    reference_samples: int | None = None,
     futures: Path | None = None,
     plot: bool = False,
     batch_size: int = 32,
@@ -87,7 +87,8 @@ def womd_eval(
     try:
         config = Table2Config(
             sigmas=tuple(sigmas) if sigmas else Table2Config.sigmas,
-            reference_samples=reference_samples, batch_size=batch_size, seed=seed, plot=plot,
+            reference_samples=Table2Config.reference_samples if reference_samples is None
+            else reference_samples, batch_size=batch_size, seed=seed, plot=plot,
         )
         result, paths = run_table2(cvae, biaser, data, out, config, futures_path=futures,
                                    device=device, progress=progress)
