@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import csv
 import io
+import re
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
@@ -492,3 +493,62 @@ def run_table2(
         atomic_write_json(png.with_suffix(".json"), result.curves)
         paths += [png, png.with_suffix(".json")]
     return result, paths
+
+
+def evaluate_request(
+    request: Any, batch_size: int = 32, seed: int = 0, device: str | None = None
+) -> Any:
+    """Run the womd family's `rap eval`: `models.registry.EvalRequest` -> EvalSummary.
+
+    The family's ``FAMILY.evaluate(preset, request)`` delegates here (the pair's checkpoints
+    carry their config, so the preset only picked the family). Input errors become
+    `OptionError`s naming the option, which the CLI prints as one line with exit code 2.
+
+    Args:
+        request: the `rap eval` options (cvae, biaser, out, sigmas, data, val_size,
+            reference_samples, futures, plot, progress).
+        batch_size: scenes per forward pass.
+        seed: seed of the latent draws.
+        device: torch device, None for CUDA when available.
+
+    Returns:
+        `models.registry.EvalSummary` (title, columns, rows, written paths).
+    """
+    from models.registry import EvalSummary, OptionError, UnsupportedOption
+    from models.training.checkpoint import CheckpointError
+    from models.womd.forecast_api import DataSourceError
+    from models.womd.futures_truth import FuturesFileError
+    from preprocess.shards.schema import SchemaVersionError
+
+    if request.data is None:
+        raise OptionError("--data", "--data: the womd family evaluates on shards; give the "
+                                    "shard folder")
+    if request.val_size is not None:
+        raise UnsupportedOption("--val-size", "womd", "evaluate a smaller shard folder instead")
+    try:
+        config = Table2Config(
+            sigmas=tuple(request.sigmas) or Table2Config.sigmas,
+            reference_samples=request.reference_samples or Table2Config.reference_samples,
+            plot=bool(request.plot), batch_size=batch_size, seed=seed,
+        )
+    except ValueError as exc:
+        raise OptionError("--sigma" if "sigmas" in str(exc) else "--reference-samples",
+                          str(exc)) from exc
+    try:
+        result, paths = run_table2(Path(request.cvae), Path(request.biaser), Path(request.data),
+                                   Path(request.out), config, futures_path=request.futures,
+                                   device=device, progress=request.progress)
+    except CheckpointError:
+        raise
+    except (DataSourceError, SchemaVersionError) as exc:
+        raise OptionError("--data", str(exc)) from exc
+    except FuturesFileError as exc:
+        raise OptionError("--futures", str(exc)) from exc
+    except ValueError as exc:  # messages of this package start with the option they concern
+        named = re.match(r"(--[a-z-]+)", str(exc))
+        raise OptionError(named.group(1) if named else "--data", str(exc)) from exc
+    header, body = table_cells(result, config)
+    c = result.counts
+    title = (f"Table 2 ({c.evaluated} agents; {c.excluded_no_final_step} excluded: no valid "
+             "final ground-truth step)")
+    return EvalSummary(title, header[:], body, paths)

@@ -6,6 +6,7 @@ checkpoint loader, so these tests check the commands' wiring, files and error ha
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -143,3 +144,23 @@ def test_bench_forecast(stub_loader: None, fixture_shards: Path, tmp_path: Path)
     payload = json.loads(out.read_text())
     assert set(payload["latency_ms_median"]) == {"1", "16", "256"}
     assert payload["ratio_to_one_sample"]["1"] == 1.0
+
+
+def test_family_entry_point(stub_loader: None, fixture_shards: Path, tmp_path: Path) -> None:
+    from models.registry import EvalRequest, OptionError
+    from models.womd.table2 import evaluate_request
+
+    request = EvalRequest(cvae=Path("c"), biaser=Path("b"), out=tmp_path / "e", sigmas=(0.95,),
+                          data=fixture_shards, reference_samples=8, progress=False)
+    summary = evaluate_request(request)
+    assert summary.columns[:4] == ["model", "sigma", "minFDE(16)", "FDE(1)"]
+    assert [row[0] for row in summary.rows] == ["constant velocity", "unbiased CVAE", "RAP"]
+    assert "excluded" in summary.title and (tmp_path / "e" / "table2.tex") in summary.paths
+    bad = tmp_path / "bad.parquet"
+    bad.write_text("x")
+    for changes, option in [({"futures": bad}, "--futures"), ({"data": tmp_path / "no"}, "--data"),
+                            ({"sigmas": (2.0,)}, "--sigma"), ({"val_size": 3}, "--val-size")]:
+        with pytest.raises(OptionError) as info:
+            evaluate_request(dataclasses.replace(request, out=tmp_path / "x", **changes))
+        assert info.value.option == option
+    assert not (tmp_path / "x").exists()
