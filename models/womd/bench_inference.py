@@ -4,9 +4,10 @@ The design goal (issue 8, DESIGN.md section 3): the scene context is encoded onc
 so drawing 16 samples should cost at most 1.5x drawing one. The benchmark times a whole
 forecast call (encode the scene + draw S samples) at batch 1 for each S, prints the ratio to
 the one-sample call of the same run, and measures the peak memory of a 20-sample call:
-`torch.cuda.max_memory_allocated` on CUDA; on the CPU the peak resident set size above the
-level before the call (Linux VmHWM after resetting it through /proc/self/clear_refs), with
-tracemalloc's peak of Python-level allocations beside it.
+`torch.cuda.max_memory_allocated` on CUDA; on the CPU the peak of live tensor memory from the
+torch profiler's memory events, with the rise of the resident set size (Linux VmHWM after
+resetting it through /proc/self/clear_refs) and tracemalloc's peak of Python-level
+allocations beside it.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import resource
 import statistics
 import time
 import tracemalloc
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ class InferenceBenchResult:
     peak_memory_mib: float | None = None
     peak_memory_kind: str = ""
     python_peak_mib: float | None = None
+    rss_peak_mib: float | None = None
     notes: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -66,7 +68,7 @@ class InferenceBenchResult:
                        f"{verdict})")
         if self.peak_memory_mib is not None:
             out.append(f"  peak memory, {self.memory_samples} samples: "
-                       f"{self.peak_memory_mib:.1f} MiB ({self.peak_memory_kind})")
+                       f"{self.peak_memory_mib:.2f} MiB ({self.peak_memory_kind})")
         if self.python_peak_mib is not None:
             out.append(f"  Python-level peak (tracemalloc): {self.python_peak_mib:.2f} MiB")
         out += [f"  note: {n}" for n in self.notes]
@@ -118,6 +120,9 @@ def _measure_memory(forecaster: Forecaster, batch: Any, samples: int, sigma: flo
         result.peak_memory_kind = (f"torch.cuda.max_memory_allocated above the "
                                    f"{before / 2**20:.1f} MiB held before the call")
         return
+    result.peak_memory_mib = _cpu_tensor_peak_bytes(
+        lambda: _forecast_once(forecaster, batch, samples, sigma, generator)) / 2**20
+    result.peak_memory_kind = "peak of live CPU tensor memory during the call (torch profiler)"
     tracemalloc.start()
     reset = _reset_rss_peak()
     before_kib = _read_status_kib("VmRSS")
@@ -127,14 +132,39 @@ def _measure_memory(forecaster: Forecaster, batch: Any, samples: int, sigma: flo
     tracemalloc.stop()
     result.python_peak_mib = py_peak / 2**20
     if reset and before_kib is not None and hwm_kib is not None:
-        result.peak_memory_mib = (hwm_kib - before_kib) / 1024
-        result.peak_memory_kind = (f"peak RSS above the {before_kib / 1024:.0f} MiB resident "
-                                   "before the call (VmHWM)")
+        result.rss_peak_mib = (hwm_kib - before_kib) / 1024
+        result.notes.append(f"peak RSS rose {result.rss_peak_mib:.1f} MiB above the "
+                            f"{before_kib / 1024:.0f} MiB resident before the call (VmHWM; "
+                            "memory the allocator kept from earlier calls is reused unseen)")
     else:
-        result.peak_memory_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        result.peak_memory_kind = "process max RSS since start (ru_maxrss; VmHWM not resettable)"
-        result.notes.append("peak RSS could not be reset: the figure includes everything the "
-                            "process held before")
+        maxrss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        result.notes.append(f"process max RSS since start {maxrss_mib:.0f} MiB (VmHWM could "
+                            "not be reset)")
+
+
+def _cpu_tensor_peak_bytes(call: Callable[[], None]) -> int:
+    """Peak of live CPU tensor bytes during ``call``, from the torch profiler's memory events.
+
+    Allocations and frees are attributed to the operator that made them (its net change at
+    its start) or, outside operators, recorded as "[memory]" events; their running sum in
+    time order peaks at the call's high-water mark of tensor memory (at operator
+    granularity: a temporary freed inside one operator is not seen).
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
+        call()
+    changes = []
+    for event in prof.events():
+        if event.name == "[memory]":
+            changes.append((event.time_range.start, event.cpu_memory_usage))
+        elif event.self_cpu_memory_usage:
+            changes.append((event.time_range.start, event.self_cpu_memory_usage))
+    live = peak = 0
+    for _, delta in sorted(changes):
+        live += delta
+        peak = max(peak, live)
+    return peak
 
 
 def bench_forecast(
