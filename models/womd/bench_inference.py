@@ -150,12 +150,12 @@ def _cpu_tensor_peak_bytes(call: Callable[[], None]) -> int:
     time order peaks at the call's high-water mark of tensor memory (at operator
     granularity: a temporary freed inside one operator is not seen).
     """
-    from torch.profiler import ProfilerActivity, profile
-
-    with profile(activities=[ProfilerActivity.CPU], profile_memory=True) as prof:
+    # The legacy (non-Kineto) profiler: Kineto's first start took about 12 s on the 2-core
+    # machine, the legacy one milliseconds, with the same memory events.
+    with torch.autograd.profiler.profile(profile_memory=True, use_kineto=False) as prof:
         call()
     changes = []
-    for event in prof.events():
+    for event in prof.function_events:
         if event.name == "[memory]":
             changes.append((event.time_range.start, event.cpu_memory_usage))
         elif event.self_cpu_memory_usage:

@@ -43,8 +43,12 @@ class Forecaster(Protocol):
     """What the evaluation needs of a trained WOMD forecaster (see WomdForecaster)."""
 
     device: torch.device
-    has_biaser: bool
     config: Any
+
+    @property
+    def has_biaser(self) -> bool:
+        """Whether ``sample`` accepts a sigma (a biased encoder is loaded)."""
+        ...
 
     def encode(self, batch: TorchSampleBatch) -> Any:
         """Scene context, computed once per scene and reused by every sample."""

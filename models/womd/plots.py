@@ -33,13 +33,19 @@ def _pyplot() -> Any:
     return plt
 
 
-def save_png(fig: Any, path: Path) -> None:
-    """Write a figure as PNG through the project's atomic-write helper."""
+def save_png(fig: Any, path: Path, tight: bool = True) -> None:
+    """Write a figure as PNG through the project's atomic-write helper.
+
+    Args:
+        fig: the matplotlib figure.
+        path: the PNG.
+        tight: crop to the drawn content (costs a second layout pass).
+    """
     from rapio.atomic import atomic_path
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight" if tight else None)
 
 
 def plot_risk_vs_samples(curves: dict[str, Any], out_png: Path) -> None:
@@ -62,6 +68,10 @@ def plot_risk_vs_samples(curves: dict[str, Any], out_png: Path) -> None:
             ax.fill_between(counts, curve["q05"], curve["q95"], alpha=0.2)
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_xscale("log", base=2)
+        # Plain tick labels: the default 2^k labels go through mathtext, which took most of
+        # the figure's time.
+        ax.set_xticks(counts, [str(n) for n in counts])
+        ax.minorticks_off()
         ax.set_xlabel("number of samples")
         ax.set_title(f"sigma = {key}")
     for ax in list(axes.flat)[len(sigmas):]:
@@ -71,8 +81,12 @@ def plot_risk_vs_samples(curves: dict[str, Any], out_png: Path) -> None:
     axes[0, 0].legend(loc="lower right", fontsize=8)
     fig.suptitle(f"Risk estimation error ({curves['n_scenes']} agents; reference: CVaR of "
                  f"{curves['reference_samples']} unbiased samples; bands 5%-95%)", fontsize=10)
-    fig.tight_layout()
-    save_png(fig, out_png)
+    # Margins in inches: 0.8 for the y label, 0.6 for the title, 0.5 for the x label.
+    width_in, height_in = 4.3 * cols, 3.5 * rows
+    fig.subplots_adjust(left=0.8 / width_in, right=1 - 0.1 / width_in,
+                        bottom=0.5 / height_in, top=1 - 0.6 / height_in, wspace=0.08,
+                        hspace=0.45)
+    save_png(fig, out_png, tight=False)
     plt.close(fig)
 
 

@@ -552,3 +552,22 @@ def evaluate_request(
     title = (f"Table 2 ({c.evaluated} agents; {c.excluded_no_final_step} excluded: no valid "
              "final ground-truth step)")
     return EvalSummary(title, header[:], body, paths)
+
+
+def evaluate_womd(preset: Any, request: Any) -> Any:
+    """Evaluate for the womd family's `FAMILY.evaluate(preset, request)` (family.py).
+
+    The pair's checkpoints carry the model config; of the preset only ``torch_threads`` is
+    used here (CPU threads of the evaluation).
+
+    Args:
+        preset: the resolved `WomdPreset` named by --preset.
+        request: `models.registry.EvalRequest`.
+
+    Returns:
+        `models.registry.EvalSummary`.
+    """
+    threads = getattr(preset, "torch_threads", None)
+    if threads is not None:
+        torch.set_num_threads(int(threads))
+    return evaluate_request(request)

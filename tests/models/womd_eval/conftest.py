@@ -22,3 +22,23 @@ def fixture_shards(tmp_path_factory: pytest.TempPathFactory, fixtures_dir: Path)
                              show_progress=False)
     assert summary.exit_code == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_pair(fixture_shards: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A womd-tiny CVAE and biaser trained one epoch each on the fixture shards (seconds)."""
+    import dataclasses
+
+    from models.womd.presets import load_preset
+    from models.womd.train_biaser import train_womd_biaser
+    from models.womd.train_cvae import train_womd_cvae
+
+    preset = load_preset("womd-tiny")
+    preset = dataclasses.replace(preset, cvae=dataclasses.replace(preset.cvae, epochs=1),
+                                 biaser=dataclasses.replace(preset.biaser, epochs=1))
+    root = tmp_path_factory.mktemp("womd_eval_pair")
+    train_womd_cvae(preset, fixture_shards, fixture_shards, root / "cvae", progress=False,
+                    device="cpu")
+    train_womd_biaser(preset, root / "cvae", fixture_shards, fixture_shards, root / "biaser",
+                      progress=False, device="cpu")
+    return root / "cvae", root / "biaser"

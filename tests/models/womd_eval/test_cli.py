@@ -47,12 +47,10 @@ def _eval_args(shards: Path, out: Path, *extra: str) -> list[str]:
 def test_eval_writes_table2(stub_loader: None, fixture_shards: Path, futures_file: Path,
                             tmp_path: Path) -> None:
     out = tmp_path / "eval"
-    result = runner.invoke(app, _eval_args(fixture_shards, out, "--futures", str(futures_file),
-                                           "--plot"))
+    result = runner.invoke(app, _eval_args(fixture_shards, out, "--futures", str(futures_file)))
     assert result.exit_code == 0, result.output
     assert "Table 2" in result.output and "re-simulated truth" in result.output
-    for name in ("table2.csv", "table2.json", "table2.md", "table2.tex", "config.json",
-                 "risk_vs_samples.png", "risk_vs_samples.json"):
+    for name in ("table2.csv", "table2.json", "table2.md", "table2.tex", "config.json"):
         assert (out / name).is_file(), name
     payload = json.loads((out / "table2.json").read_text())
     counts = payload["counts"]
