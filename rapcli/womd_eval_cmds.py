@@ -170,9 +170,14 @@ def forecast_cmd(
 
 @bench_app.command("forecast")
 def bench_forecast_cmd(
-    cvae: CvaeOpt,
     data: DataOpt,
+    cvae: Annotated[Path | None, typer.Option(help="Folder written by `rap train cvae` "
+                                                   "(or give --preset).")] = None,
     biaser: OptBiaserOpt = None,
+    preset: Annotated[str | None, typer.Option(help="Benchmark freshly initialised networks "
+                                                    "of this womd preset instead of --cvae "
+                                                    "(latency does not depend on weights).")
+                      ] = None,
     index: IndexOpt = 0,
     sigma: Annotated[float | None, typer.Option(help="Time biased samples at this risk "
                                                      "level (needs --biaser).")] = None,
@@ -185,19 +190,26 @@ def bench_forecast_cmd(
     """Inference latency at batch 1 for 1, 16, 256 samples (ratio to 1), peak memory at 20."""
     import torch
 
-    from models.womd.bench_inference import bench_forecast
+    from models.womd.bench_inference import bench_forecast, untrained_forecaster
     from models.womd.forecast_api import check_sigma, load_forecaster, load_scene
     from rapio.atomic import atomic_write_json
 
     try:
+        if (cvae is None) == (preset is None):
+            raise ValueError("--cvae / --preset: give exactly one of them")
         if threads is not None:
             torch.set_num_threads(threads)
         scene = load_scene(data, index)
-        forecaster = load_forecaster(cvae, biaser, device=device)
+        if cvae is not None:
+            forecaster = load_forecaster(cvae, biaser, device=device)
+        else:
+            forecaster = untrained_forecaster(str(preset), device=device)
         check_sigma(sigma, forecaster)
         result = bench_forecast(forecaster, scene, repeats=repeats, sigma=sigma)
         if out is not None:
-            atomic_write_json(out, result.as_dict() | {"torch_threads": torch.get_num_threads()})
+            atomic_write_json(out, result.as_dict() | {
+                "torch_threads": torch.get_num_threads(), "preset": preset,
+                "cvae": None if cvae is None else str(cvae)})
     except (ValueError, OSError) as exc:
         _fail(exc)
     for line in result.lines():

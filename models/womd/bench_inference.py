@@ -220,3 +220,26 @@ def bench_forecast(
     )
     _measure_memory(forecaster, batch, memory_samples, sigma, generator, result)
     return result
+
+
+def untrained_forecaster(preset_name: str, device: str | None = None, seed: int = 0) -> Any:
+    """Build a WomdForecaster with freshly initialised networks of a preset's sizes.
+
+    Latency and memory depend on the architecture, not on the weight values, so a preset can
+    be benchmarked before anything is trained (e.g. the paper-size `womd`).
+
+    Args:
+        preset_name: a womd preset name or JSON path.
+        device: torch device, None for CUDA when available.
+        seed: seed of the initial weights.
+    """
+    from models.womd.biased_encoder import WomdBiasedEncoder
+    from models.womd.cvae import WomdCVAE
+    from models.womd.predictor import WomdForecaster
+    from models.womd.presets import load_preset
+
+    preset = load_preset(preset_name)
+    torch.manual_seed(seed)
+    cvae = WomdCVAE(preset.model)
+    biaser = WomdBiasedEncoder(preset.model, preset.biaser.condition_on_ego_plan)
+    return WomdForecaster(cvae, preset, biaser, device)

@@ -115,3 +115,14 @@ def test_biaser_given_as_cvae(tiny_pair: tuple[Path, Path], fixture_shards: Path
     lines = [ln for ln in result.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and "--cvae" in lines[0] and "biaser" in lines[0]
     assert not out.exists()
+
+
+def test_bench_untrained_preset(fixture_shards: Path) -> None:
+    result = runner.invoke(app, ["bench", "forecast", "--preset", "womd-tiny", "--data",
+                                 str(fixture_shards), "--sigma", "0.95", "--repeats", "1",
+                                 "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    assert "16 / 1 samples" in result.output
+    both = runner.invoke(app, ["bench", "forecast", "--preset", "womd-tiny", "--cvae", "x",
+                               "--data", str(fixture_shards)])
+    assert both.exit_code == 2 and "--preset" in both.output
