@@ -126,3 +126,15 @@ def test_bench_untrained_preset(fixture_shards: Path) -> None:
     both = runner.invoke(app, ["bench", "forecast", "--preset", "womd-tiny", "--cvae", "x",
                                "--data", str(fixture_shards)])
     assert both.exit_code == 2 and "--preset" in both.output
+
+
+def test_eval_through_the_registry(tiny_pair: tuple[Path, Path], fixture_shards: Path,
+                                   tmp_path: Path) -> None:
+    # `--preset womd-*` routes through models.registry -> family.py -> evaluate_womd.
+    out = tmp_path / "eval"
+    result = runner.invoke(app, ["eval", "--preset", "womd-tiny", "--cvae", str(tiny_pair[0]),
+                                 "--biaser", str(tiny_pair[1]), "--data", str(fixture_shards),
+                                 "--sigma", "0.95", "--reference-samples", "8", "--out",
+                                 str(out), "--no-progress"])
+    assert result.exit_code == 0, result.output
+    assert "Table 2" in result.output and (out / "table2.csv").is_file()
