@@ -94,11 +94,14 @@ def load_forecaster(
 
 
 def check_data_source(source: str | Path | Sequence[str | Path]) -> list[Path]:
-    """Shard files of a folder or file list, with a clear error when there are none.
+    """Shard files of a folder or file list, checked before any model is loaded.
 
     Raises:
         DataSourceError: a path that does not exist, or a folder without `*.parquet`.
+        SchemaVersionError: a shard of another schema version (names the file).
     """
+    from preprocess.shards.schema import check_schema_version, read_shard_metadata
+
     items = [source] if isinstance(source, (str, Path)) else list(source)
     for item in items:
         if not Path(item).exists():
@@ -106,6 +109,8 @@ def check_data_source(source: str | Path | Sequence[str | Path]) -> list[Path]:
     paths = shard_paths(items)
     if not paths:
         raise DataSourceError(f"{source}: no shard files (*.parquet) found")
+    for path in paths:  # footers only: cheap even for many shards
+        check_schema_version(read_shard_metadata(path))
     return paths
 
 

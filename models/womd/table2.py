@@ -210,6 +210,7 @@ def evaluate_table2(
     config: Table2Config,
     futures: FuturesIndex | None = None,
     progress: bool = True,
+    total_batches: int | None = None,
 ) -> Table2Result:
     """Compute the rows of Table 2 over the batches.
 
@@ -219,6 +220,7 @@ def evaluate_table2(
         config: sigmas, sample counts, seed.
         futures: re-simulated futures for the truth columns, or None.
         progress: a progress bar over batches.
+        total_batches: number of batches, for the progress bar (None: unknown).
 
     Returns:
         The table, the counts and (with ``config.plot``) the curves.
@@ -230,8 +232,8 @@ def evaluate_table2(
     col = _Collector()
     curve_parts: dict[str, dict[str, list[Tensor]]] = {}
     counts_axis = sample_counts(config.curve_max_samples)
-    for batch in tqdm(batches, desc="table 2", unit="batch", disable=not progress,
-                      file=sys.stderr, leave=False):
+    for batch in tqdm(batches, desc="table 2", unit="batch", total=total_batches,
+                      disable=not progress, file=sys.stderr, leave=False):
         counts.scenes_read += len(batch)
         keep = has_valid_final_step(
             torch.from_numpy(np.asarray(batch.agent_valid[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:]))
@@ -463,6 +465,8 @@ def run_table2(
     Returns:
         The result and the written paths.
     """
+    import pyarrow.parquet as pq
+
     from models.womd.forecast_api import check_data_source, load_forecaster
     from models.womd.futures_truth import read_futures
     from preprocess.data.loader import RoleAssignment, iter_batches
@@ -474,7 +478,10 @@ def run_table2(
     if forecaster is None:
         forecaster = load_forecaster(cvae_dir, biaser_dir, device=device)
     batches = iter_batches(shards, batch_size=config.batch_size, roles=RoleAssignment.STORED)
-    result = evaluate_table2(forecaster, batches, config, futures, progress=progress)
+    # Batches do not cross shard files (preprocess.data.loader.iter_batches).
+    total = sum(-(-pq.ParquetFile(p).metadata.num_rows // config.batch_size) for p in shards)
+    result = evaluate_table2(forecaster, batches, config, futures, progress=progress,
+                             total_batches=total)
     resolved = {
         "phase": "eval", "family": "womd", "eval": config, "cvae": str(cvae_dir),
         "biaser": str(biaser_dir), "data": [str(p) for p in shards],

@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 from models.womd import forecast_api
 from preprocess.data.loader import load_samples
+from preprocess.shards.schema import META_SCHEMA_VERSION
 from rapcli.main import app
 from tests.models.womd_eval.stub import StubForecaster, write_futures_file
 
@@ -62,14 +63,20 @@ def test_eval_writes_table2(stub_loader: None, fixture_shards: Path, futures_fil
     assert config["eval"]["reference_samples"] == 16 and config["futures"] == str(futures_file)
 
 
-@pytest.mark.parametrize("case", ["bad-futures", "missing-data", "bad-sigma"],
-                         ids=["bad-futures", "missing-data", "bad-sigma"])
+@pytest.mark.parametrize("case", ["bad-futures", "missing-data", "bad-sigma", "old-schema"],
+                         ids=["bad-futures", "missing-data", "bad-sigma", "old-schema"])
 def test_eval_bad_input_one_line_exit_2(stub_loader: None, fixture_shards: Path,
                                         tmp_path: Path, case: str) -> None:
     out = tmp_path / "eval"
     bad = tmp_path / "bad.parquet"
     bad.write_text("garbage")
+    old = tmp_path / "old"
+    old.mkdir()
+    table = pq.read_table(sorted(fixture_shards.glob("*.parquet"))[0])
+    meta = dict(table.schema.metadata) | {META_SCHEMA_VERSION: b"999"}
+    pq.write_table(table.replace_schema_metadata(meta), old / "old.parquet")
     args = {
+        "old-schema": _eval_args(old, out),
         "bad-futures": _eval_args(fixture_shards, out, "--futures", str(bad)),
         "missing-data": _eval_args(tmp_path / "nowhere", out),
         "bad-sigma": _eval_args(fixture_shards, out)[:-1] + ["1.5", "--no-progress"],
@@ -80,6 +87,8 @@ def test_eval_bad_input_one_line_exit_2(stub_loader: None, fixture_shards: Path,
     assert len(lines) == 1 and lines[0].startswith("error: "), result.output
     assert "Traceback" not in result.output
     assert not out.exists()  # nothing written
+    if case == "old-schema":
+        assert "schema version 999" in result.output
 
 
 @pytest.mark.parametrize("suffix", [".json", ".parquet"], ids=["json", "parquet"])
