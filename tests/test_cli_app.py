@@ -28,7 +28,7 @@ EXPECTED = {
         "ttc-map",
         "forecast",
     },
-    "bench": {"preprocess", "planner", "forecast"},
+    "bench": {"preprocess", "planner", "train", "forecast"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }
