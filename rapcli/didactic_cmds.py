@@ -134,6 +134,9 @@ def _print_table(title: str, columns: list[str], rows: list[list[str]]) -> None:
     Console().print(table)
 
 
+_EVAL_PRESET = "didactic"
+
+
 @app.command("eval")
 def eval_cmd(
     cvae: CvaeOpt,
@@ -146,8 +149,9 @@ def eval_cmd(
                                       "--sigma (e.g. --sigma 0 0.3 0.5 0.8 0.95 1)."),
     ] = None,
     more_sigmas: Annotated[list[float] | None, typer.Argument(hidden=True)] = None,
-    preset: PresetOpt = "didactic",
-    data: Annotated[Path | None, typer.Option(help="Evaluation data (a shard folder).")] = None,
+    preset: PresetOpt = _EVAL_PRESET,
+    data: Annotated[Path | None, typer.Option(help="Evaluation data (a shard folder; without "
+                                                   "--preset: a womd pair, Table 2).")] = None,
     val_size: Annotated[int | None, typer.Option(help="Evaluate the first N validation "
                                                       "scenes only.")] = None,
     reference_samples: Annotated[int | None, typer.Option(
@@ -157,13 +161,24 @@ def eval_cmd(
     plot: Annotated[bool, typer.Option(help="Also draw risk error vs number of "
                                             "samples.")] = False,
     progress: ProgressOpt = True,
+    batch_size: Annotated[int, typer.Option(help="WOMD: scenes per forward pass.")] = 32,
+    seed: Annotated[int, typer.Option(help="WOMD: seed of the latent samples.")] = 0,
 ) -> None:
     """Write the results table (Table 3 didactic, Table 2 WOMD) of a trained CVAE and biaser."""
     from models.registry import EvalRequest, family_of
 
+    sigmas = tuple(list(sigma or []) + list(more_sigmas or []))
+    if data is not None and preset == _EVAL_PRESET:
+        # WOMD shards and no preset named: the womd pair's checkpoints carry their config,
+        # Table 2 needs no preset (rapcli/womd_eval_cmds.py).
+        from rapcli.womd_eval_cmds import womd_eval
+
+        womd_eval(cvae, biaser, data, out, list(sigmas), reference_samples=reference_samples,
+                  futures=futures, plot=plot, batch_size=batch_size, seed=seed,
+                  progress=progress)
+        return
     resolved = _load_any(preset)
-    request = EvalRequest(cvae=cvae, biaser=biaser, out=out,
-                          sigmas=tuple(list(sigma or []) + list(more_sigmas or [])), data=data,
+    request = EvalRequest(cvae=cvae, biaser=biaser, out=out, sigmas=sigmas, data=data,
                           val_size=val_size, reference_samples=reference_samples,
                           futures=futures, plot=plot, progress=progress)
     summary = _run(lambda: family_of(resolved).evaluate(resolved, request))
