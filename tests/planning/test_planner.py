@@ -143,7 +143,10 @@ def test_risk_sensitive_at_least_as_cautious_as_neutral() -> None:
     ep = scene_episodes(EvalScene.SAFER_FAST, 8, seed=5, config=cfg)
     neutral = _solve(ep, cfg, 16, PlannerKind.RISK_NEUTRAL, know_pace=False)
     sensitive = _solve(ep, cfg, 16, PlannerKind.RISK_SENSITIVE, 0.95, know_pace=False)
-    assert float(sensitive[:, -1, 0].mean()) <= float(neutral[:, -1, 0].mean())
+    # Same seeds for both planners, so "at least as cautious" must be strict: identical plans
+    # would mean the risk level is ignored. Measured: 0.16-1.17 m shorter, 0.5 m on average.
+    lag = sensitive[:, -1, 0] - neutral[:, -1, 0]
+    assert bool((lag < 0).all()) and float(lag.mean()) < -0.2, lag
 
 
 def test_evaluate_row_ground_truth_cost_is_lower_than_reference_plan() -> None:
