@@ -1,23 +1,28 @@
 """`rap preprocess`: WOMD TFRecord files -> one Parquet sample shard per file, plus a manifest.
 
 Work splits by input file: `shard=(i, n)` takes this host's share of the sorted file list,
-`workers` runs files in a process pool. Every future is checked: an exception in a worker
-becomes a failed file in the summary and a non-zero exit code (the reference implementation
-lost such errors). A file's shard is written to a temporary name and renamed when whole, so a
-failure never leaves a partial shard and never touches another file's shard.
+`workers` runs files in a process pool (`preprocess.workers`). Every result is checked: an
+exception in a worker, or a worker that dies, becomes a failed file in the summary and a
+non-zero exit code (the reference implementation lost such errors). A file's shard is written
+to a temporary name and renamed when whole, so a failure never leaves a partial shard and
+never touches another file's shard; the shard of an earlier run of a file that now fails is
+moved aside (`NAME.parquet.previous`), so no loader reads it as if it were this input's.
+Ctrl-C or SIGTERM stops every worker, removes the temporaries, writes the manifest of what was
+finished and raises `PreprocessInterrupted`.
 """
 
 from __future__ import annotations
 
-import glob
-import multiprocessing
+import contextlib
+import functools
 import os
+import signal
 import socket
+import threading
 import time
 import traceback
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -26,13 +31,16 @@ from preprocess.build.samples import BadScenarioError, build_samples
 from preprocess.build.select import SkipReason
 from preprocess.config import OnError, PreprocessConfig
 from preprocess.errors import CorruptRecordError, InputError, InvalidScenarioError
-from preprocess.shards.manifest import merge_manifest, part_path, write_part
+from preprocess.inputs import fingerprint, scan_inputs
+from preprocess.shards.manifest import PARTS_DIR, merge_manifest, read_part, write_part
 from preprocess.shards.schema import SCHEMA_VERSION, read_shard_metadata
+from preprocess.shards.verify import file_blake2b
 from preprocess.shards.writer import ShardWriter, shard_is_complete
 from preprocess.womd.scenario import Scenario, SourceFormat
+from rapio.atomic import remove_stale_temporaries
 
-TFRECORD_MARK = "tfrecord"
-"""A directory input contributes the files whose name contains this."""
+PREVIOUS_SUFFIX = ".previous"
+"""Suffix of an earlier run's shard moved aside when its file now fails (not `*.parquet`)."""
 MAX_EXAMPLES_PER_REASON = 5
 """Skip messages kept per reason and file in the manifest (counts are always complete)."""
 
@@ -67,6 +75,14 @@ class FileReport:
     timings_s: dict[str, float] = field(default_factory=dict)
     config_hash: str = ""
     schema_version: int = SCHEMA_VERSION
+    on_error: str = ""
+    """The `--on-error` mode the shard was made with (kept shards keep theirs)."""
+    fingerprint: dict[str, Any] = field(default_factory=dict)
+    """Content fingerprint of the input (`preprocess.inputs.fingerprint`)."""
+    blake2b: str | None = None
+    """Digest of the shard file (`rap inspect --verify` checks it)."""
+    previous_shard: str | None = None
+    """Where an earlier run's shard of this file was moved when this run failed it."""
     host: str = field(default_factory=socket.gethostname)
     pid: int = field(default_factory=os.getpid)
 
@@ -88,6 +104,12 @@ class Summary:
     reports: list[FileReport]
     wall_s: float
     manifest: dict[str, Any]
+    input_problems: list[str] = field(default_factory=list)
+    """Inputs that gave no file (dangling symlinks, loops, folders without TFRecords)."""
+    removed_temporaries: list[Path] = field(default_factory=list)
+    """Temporaries of crashed earlier runs removed at the start."""
+    pending: list[str] = field(default_factory=list)
+    """Inputs not finished when the run was interrupted."""
 
     @property
     def failed(self) -> list[FileReport]:
@@ -96,8 +118,8 @@ class Summary:
 
     @property
     def exit_code(self) -> int:
-        """0 when every file is written or kept, 1 otherwise."""
-        return 1 if self.failed else 0
+        """0 when every file is written or kept and every input was usable, 1 otherwise."""
+        return 1 if self.failed or self.input_problems or self.pending else 0
 
     def total(self, key: str) -> int:
         """Sum of an integer report field over the files."""
@@ -105,38 +127,14 @@ class Summary:
 
 
 def expand_inputs(inputs: Sequence[str | Path]) -> list[Path]:
-    """Files named by `inputs` (files, directories, globs), sorted, without duplicates.
+    """Return the usable input files of `inputs`, sorted.
 
-    A directory contributes its non-hidden files whose name contains "tfrecord" (WOMD names its
-    shards `training.tfrecord-00000-of-01000`) and does not end in ".parquet", not
-    recursively; a file named explicitly or matched by a glob is always taken.
+    `preprocess.inputs.scan_inputs` returns the unusable inputs too.
 
     Raises:
-        FileNotFoundError: naming an input that is neither a file, a directory nor a matching glob.
+        FileNotFoundError: naming an input that is neither a file, a directory nor a glob match.
     """
-    files: set[Path] = set()
-    for item in inputs:
-        path = Path(item)
-        if path.is_file():
-            files.add(path.resolve())
-        elif path.is_dir():
-            files.update(
-                p.resolve()
-                for p in path.iterdir()
-                if p.is_file()
-                and TFRECORD_MARK in p.name
-                and not p.name.startswith(".")
-                and not p.name.endswith(".parquet")  # our own shards, if --out is the input dir
-            )
-        else:
-            matches = [Path(m) for m in glob.glob(str(item))]
-            matched = [m.resolve() for m in matches if m.is_file()]
-            if not matched:
-                raise FileNotFoundError(
-                    f"input {item!s}: no such file or directory, and no glob match"
-                )
-            files.update(matched)
-    return sorted(files)
+    return scan_inputs(inputs).files
 
 
 def shard_files(files: Sequence[Path], index: int, count: int) -> list[Path]:
@@ -150,9 +148,49 @@ def shard_files(files: Sequence[Path], index: int, count: int) -> list[Path]:
     return list(files[index::count])
 
 
+class NoInputError(ValueError):
+    """The inputs named no usable file at all."""
+
+
+class PreprocessInterrupted(Exception):
+    """Ctrl-C or SIGTERM stopped the run; `summary` holds what was finished.
+
+    Attributes:
+        summary: the files finished before the interrupt (their manifest is written).
+        signal_name: SIGINT or SIGTERM.
+    """
+
+    def __init__(self, summary: Summary, signal_name: str) -> None:
+        self.summary = summary
+        self.signal_name = signal_name
+        done = len(summary.reports)
+        super().__init__(
+            f"interrupted by {signal_name}: {done} of {done + len(summary.pending)} files "
+            f"finished (manifest: {summary.out_dir / 'manifest.json'}); the workers are "
+            "stopped and no temporary file is left; run the same command again to do the rest"
+        )
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal number, as a shell reports a process killed by it (130, 143)."""
+        return 128 + int(signal.Signals[self.signal_name])
+
+
+class _Terminated(BaseException):
+    """Raised by the SIGTERM handler so the run stops the way Ctrl-C stops it."""
+
+
 def shard_name_for(input_path: Path) -> str:
     """Output shard file name for an input file: its name plus `.parquet`."""
     return f"{input_path.name}.parquet"
+
+
+def find_name_clashes(files: Sequence[Path]) -> dict[str, list[Path]]:
+    """Return the inputs that would write the same shard name, by shard name (empty when none)."""
+    by_name: dict[str, list[Path]] = {}
+    for f in files:
+        by_name.setdefault(shard_name_for(f), []).append(f)
+    return {n: fs for n, fs in sorted(by_name.items()) if len(fs) > 1}
 
 
 def process_file(
@@ -169,6 +207,12 @@ def process_file(
     (or, with on_error=skip, a counted bad record), with a message naming the file, the record
     index and byte offset. Anything else (a bug) propagates to the caller.
 
+    A shard is kept only when complete for this config and made from an input with the same
+    content fingerprint (`shard_is_complete`). A shard under this name made from *another*
+    input (another path, other content: two inputs with the same file name, in separate runs)
+    fails this file instead of being overwritten, unless `overwrite`. When the file fails, an
+    earlier run's shard of it is moved aside to `NAME.parquet.previous`.
+
     Args:
         input_path: the TFRecord file.
         out_dir: output directory.
@@ -181,25 +225,74 @@ def process_file(
 
     input_path, out_dir = Path(input_path), Path(out_dir)
     final = out_dir / shard_name_for(input_path)
-    report = FileReport(input=str(input_path), shard=final.name, config_hash=config.hash)
+    report = FileReport(
+        input=str(input_path), shard=final.name, config_hash=config.hash,
+        on_error=config.on_error.value,
+    )  # fmt: skip
     start = time.perf_counter()
+    try:
+        report.fingerprint = fingerprint(input_path)
+    except OSError as exc:
+        return _fail(report, out_dir, f"{input_path}: cannot read the input ({exc.strerror})")
     if not overwrite:
-        complete, _ = shard_is_complete(final, config, input_bytes=input_path.stat().st_size)
+        other = _other_input_of(final, input_path, report.fingerprint)
+        if other is not None:
+            return _fail(
+                report, out_dir,
+                f"{input_path}: shard {final} already holds another input with the same file "
+                f"name, {other} (other content); rename one of them or use --overwrite",
+                move_aside=False,
+            )  # fmt: skip
+        complete, _ = shard_is_complete(final, config, report.fingerprint)
         if complete:
             return _kept_report(final, out_dir, report)
     try:
-        if input_path.stat().st_size == 0:
+        if report.fingerprint["size"] == 0:
             raise CorruptRecordError(input_path, "empty file (0 bytes): no TFRecord in it", 0, 0)
         fmt = fmt or reader.detect_format(input_path)
         report.format = fmt.value
         records = reader.iter_scenarios(input_path, fmt=fmt)
         write_records(input_path, records, final, config, fmt, report, on_scenario)
     except InputError as exc:
-        report.status = "failed"
         report.errors.append(exc.message)
+        report.timings_s["total"] = time.perf_counter() - start
+        return _fail(report, out_dir, None)
     report.timings_s["total"] = time.perf_counter() - start
-    if report.status == "failed":
-        write_part(out_dir, final.name, report.to_dict())
+    write_part(out_dir, final.name, report.to_dict())
+    return report
+
+
+def _other_input_of(final: Path, input_path: Path, fp: dict[str, Any]) -> str | None:
+    """Return the input an existing shard came from, when another file with other content."""
+    if not final.is_file():
+        return None
+    try:
+        source = read_shard_metadata(final).source
+    except ValueError:
+        return None  # unreadable: redone like any incomplete shard
+    recorded = source.get("input")
+    if recorded is None or recorded == str(input_path) or source.get("fingerprint") == fp:
+        return None  # the same file, or the same content moved elsewhere
+    return str(recorded)
+
+
+def _fail(
+    report: FileReport, out_dir: Path, message: str | None, move_aside: bool = True
+) -> FileReport:
+    """Mark a report failed, move an earlier shard of the file aside, write the part."""
+    report.status = "failed"
+    if message is not None:
+        report.errors.append(message)
+    final = out_dir / report.shard
+    if move_aside and final.is_file():
+        previous = final.with_name(final.name + PREVIOUS_SUFFIX)
+        os.replace(final, previous)
+        report.previous_shard = str(previous)
+        report.errors.append(
+            f"{final}: the shard of an earlier run was moved to {previous.name}, so that no "
+            "loader reads it in place of this failed input"
+        )
+    write_part(out_dir, report.shard, report.to_dict())
     return report
 
 
@@ -214,8 +307,9 @@ def write_records(
 ) -> None:
     """Build the samples of decoded records and write them to `final` (atomically).
 
-    On success sets report.status = "written" and writes the manifest part. On an input error
-    that fails the file, the temporary shard is deleted and the error re-raised.
+    On success sets report.status = "written", its size and digest (the caller writes the
+    manifest part). On an input error that fails the file, the temporary shard is deleted and
+    the error re-raised.
 
     Raises:
         InputError: framing error (always), bad record when config.on_error is FAIL.
@@ -226,7 +320,8 @@ def write_records(
     source = {
         "input": str(input_path),
         "format": fmt.value,
-        "input_bytes": input_path.stat().st_size,
+        "input_bytes": report.fingerprint.get("size"),
+        "fingerprint": report.fingerprint,
     }
     with ShardWriter(final, config, fmt.value, source) as writer:
         it: Iterator[RecordLike] = iter(records)
@@ -281,33 +376,38 @@ def write_records(
         stats = report.to_dict()
         writer.commit(stats)
     report.bytes = final.stat().st_size
-    write_part(final.parent, final.name, report.to_dict())
+    report.blake2b = writer.blake2b
 
 
 def _kept_report(final: Path, out_dir: Path, report: FileReport) -> FileReport:
-    """Report of a complete shard from an earlier run; restores its manifest part if missing."""
+    """Report of a complete shard from an earlier run; restores or refreshes its manifest part.
+
+    The footer's stats say how the shard was made (its `on_error`, skipped records); the
+    digest is taken from the existing part when the size agrees, else computed again.
+    """
     stats = read_shard_metadata(final).stats or {}
     kept = FileReport.from_dict({**stats, "status": "kept"})
     kept.bytes = final.stat().st_size
-    if not part_path(out_dir, final.name).is_file():
-        write_part(out_dir, final.name, {**stats, "bytes": kept.bytes})
+    kept.fingerprint = report.fingerprint
+    part = read_part(out_dir, final.name)
+    if part is not None and part.get("bytes") == kept.bytes and part.get("blake2b"):
+        kept.blake2b = part["blake2b"]
+    else:
+        kept.blake2b = file_blake2b(final)
+    if part != kept.to_dict():
+        write_part(out_dir, final.name, kept.to_dict())
     return kept
 
 
 def _failed_report(
-    input_path: Path, out_dir: Path, config: PreprocessConfig, exc: BaseException
+    input_path: Path, out_dir: Path, config: PreprocessConfig, message: str
 ) -> FileReport:
-    """Report of a file whose worker raised something unexpected (a bug or a crash)."""
+    """Report of a file whose worker raised something unexpected (a bug) or died."""
     report = FileReport(
-        input=str(input_path),
-        shard=shard_name_for(input_path),
-        status="failed",
-        config_hash=config.hash,
-    )
-    detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-    report.errors.append(f"{input_path}: unexpected error in worker: {detail}")
-    write_part(out_dir, report.shard, report.to_dict())
-    return report
+        input=str(input_path), shard=shard_name_for(input_path), config_hash=config.hash,
+        on_error=config.on_error.value,
+    )  # fmt: skip
+    return _fail(report, out_dir, f"{input_path}: {message}")
 
 
 def run_preprocess(
@@ -333,38 +433,85 @@ def run_preprocess(
         show_progress: rich progress bar on stderr.
 
     Returns:
-        The summary; `summary.exit_code` is 1 when any file failed.
+        The summary; `summary.exit_code` is 1 when any file failed or any input was unusable.
 
     Raises:
         FileNotFoundError: an input matches nothing.
-        ValueError: bad shard spec, workers < 1, or two inputs that would write the same shard.
+        NoInputError: the inputs hold no usable file at all.
+        ValueError: bad shard spec, workers < 1, `out_dir` a file, or two inputs that would
+            write the same shard (checked over all inputs, before the `shard` split, so
+            every host of a `--shard i/n` run refuses alike).
+        PreprocessInterrupted: Ctrl-C or SIGTERM; the finished files' manifest is written.
     """
     config = config or PreprocessConfig()
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = shard_files(expand_inputs(inputs), *shard)
-    names = Counter(shard_name_for(f) for f in files)
-    clashes = sorted(n for n, c in names.items() if c > 1)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: exists and is not a folder")
+    scan = scan_inputs(inputs)
+    if not scan.files:
+        raise NoInputError(
+            "no input file found" + ("".join(f"\n  {p}" for p in scan.problems) or "")
+        )
+    clashes = find_name_clashes(scan.files)
     if clashes:
-        raise ValueError(f"inputs with the same file name would write the same shard: {clashes}")
+        listed = "; ".join(f"{n}: {', '.join(map(str, fs))}" for n, fs in clashes.items())
+        raise ValueError(f"inputs with the same file name would write the same shard: {listed}")
+    files = shard_files(scan.files, *shard)
+    out.mkdir(parents=True, exist_ok=True)
+    removed = remove_stale_temporaries(out) + remove_stale_temporaries(out / PARTS_DIR)
     start = time.perf_counter()
     reports: list[FileReport] = []
-    with _Progress(len(files), show_progress) as progress:
-        if workers == 1 or len(files) <= 1:
-            for path in files:
-                base = progress.scenarios
-                report = _run_inline(path, out, config, fmt, overwrite, progress, base)
-                reports.append(report)
-                progress.file_done(report, base)
-        else:
-            reports = _run_pool(files, out, config, fmt, overwrite, workers, progress)
+    interrupted: str | None = None
+    with _Progress(len(files), show_progress) as progress, _sigterm_raises():
+        try:
+            if workers == 1 or len(files) <= 1:
+                for path in files:
+                    base = progress.scenarios
+                    report = _run_inline(path, out, config, fmt, overwrite, progress, base)
+                    reports.append(report)
+                    progress.file_done(report, base)
+            else:
+                _run_pool(files, out, config, fmt, overwrite, workers, progress, reports)
+        except KeyboardInterrupt:
+            interrupted = "SIGINT"
+        except _Terminated:
+            interrupted = "SIGTERM"
+    if interrupted is not None:  # the workers are stopped: their temporaries can go
+        remove_stale_temporaries(out)
+        remove_stale_temporaries(out / PARTS_DIR)
     reports.sort(key=lambda r: r.shard)
-    manifest = merge_manifest(out)
-    return Summary(
-        out_dir=out, reports=reports, wall_s=time.perf_counter() - start, manifest=manifest
-    )
+    manifest = merge_manifest(out, expected_inputs=[str(f) for f in scan.files])
+    done = {r.input for r in reports}
+    summary = Summary(
+        out_dir=out, reports=reports, wall_s=time.perf_counter() - start, manifest=manifest,
+        input_problems=scan.problems, removed_temporaries=removed,
+        pending=[str(f) for f in files if str(f) not in done] if interrupted else [],
+    )  # fmt: skip
+    if interrupted is not None:
+        raise PreprocessInterrupted(summary, interrupted)
+    return summary
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """Turn SIGTERM into an exception for the duration of a run (main thread only).
+
+    So `kill PID` stops the workers and cleans up as Ctrl-C does.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise _Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _run_inline(
@@ -386,7 +533,8 @@ def _run_inline(
             on_scenario=lambda n: progress.scenario_seen(base + n),
         )
     except Exception as exc:  # a bug must fail this file, loudly, not the whole run silently
-        return _failed_report(path, out, config, exc)
+        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+        return _failed_report(path, out, config, f"unexpected error: {detail}")
 
 
 def _run_pool(
@@ -397,48 +545,31 @@ def _run_pool(
     overwrite: bool,
     workers: int,
     progress: _Progress,
-) -> list[FileReport]:
-    reports: list[FileReport] = []
-    # spawn, not fork: the parent may hold threads (progress bar) or TensorFlow state.
-    ctx = multiprocessing.get_context("spawn")
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        ticks = manager.Queue()  # workers report scenarios read, for the scenarios/s display
-        futures: dict[Future[FileReport], int] = {
-            pool.submit(process_file, path, out, config, fmt, overwrite, _Ticker(ticks, i)): i
-            for i, path in enumerate(files)
-        }
-        pending = set(futures)
-        live: dict[int, int] = {}
-        done_records = 0
-        while pending:
-            done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-            while not ticks.empty():
-                key, count = ticks.get_nowait()
-                live[key] = count
-            for future in done:
-                key = futures[future]
-                live.pop(key, None)
-                try:
-                    report = future.result()  # every future is checked
-                except Exception as exc:  # includes BrokenProcessPool (a worker died)
-                    report = _failed_report(files[key], out, config, exc)
-                reports.append(report)
-                done_records += report.records
-                progress.file_done(report, done_records - report.records)
-            progress.scenario_seen(done_records + sum(live.values()), force=True)
-    return reports
+    reports: list[FileReport],
+) -> None:
+    """Run the files in worker processes, appending each report as it arrives."""
+    from preprocess.workers import PoolCallbacks, run_pool
 
+    live: dict[int, int] = {}
+    done_records = [0]
 
-class _Ticker:
-    """Picklable progress callback of a worker: puts (file key, scenarios read) on a queue."""
+    def finished(key: int, report: FileReport) -> None:
+        live.pop(key, None)
+        reports.append(report)
+        done_records[0] += report.records
+        progress.file_done(report, done_records[0] - report.records)
 
-    def __init__(self, queue: Any, key: int) -> None:
-        self.queue = queue
-        self.key = key
+    def failed(key: int, message: str) -> None:
+        remove_stale_temporaries(out)  # a dead worker's temporary shard
+        finished(key, _failed_report(files[key], out, config, message))
 
-    def __call__(self, count: int) -> None:
-        if count % 8 == 0:
-            self.queue.put((self.key, count))
+    def tick(key: int, count: int) -> None:
+        live[key] = count
+        progress.scenario_seen(done_records[0] + sum(live.values()), force=True)
+
+    job = functools.partial(process_file, out_dir=out, config=config, fmt=fmt,
+                            overwrite=overwrite)  # fmt: skip
+    run_pool(files, workers, job, PoolCallbacks(done=finished, failed=failed, tick=tick))
 
 
 class _Progress:

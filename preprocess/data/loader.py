@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from preprocess.build.frames import wrap_angle
-from preprocess.shards.schema import check_schema_version, column_to_numpy, read_shard_metadata
+from preprocess.shards.reader import check_shard_set, iter_shard_batches
+from preprocess.shards.schema import column_to_numpy
 from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
 
 PREDICTED_ROW = 0
@@ -299,7 +299,9 @@ def iter_batches(
 ) -> Iterator[SampleBatch]:
     """Stream batches from shards (one Arrow batch in memory at a time).
 
-    Batches do not cross shard boundaries (the last batch of a shard may be smaller).
+    Batches do not cross shard boundaries (the last batch of a shard may be smaller). Every
+    footer is read before the first batch: shards of another schema version or of different
+    preprocessing configs are refused up front, never mixed into one stream.
 
     Args:
         source: a shard directory, a shard file, or a list of them.
@@ -309,11 +311,14 @@ def iter_batches(
 
     Raises:
         SchemaVersionError: a shard of another schema version (message names the file).
+        MixedConfigError: shards made with different configs (names them per config hash).
+        CorruptShardError: a shard whose pages cannot be read back (names the file).
     """
+    paths = shard_paths(source)
+    check_shard_set(paths)
     rng = np.random.default_rng(seed)
-    for path in shard_paths(source):
-        check_schema_version(read_shard_metadata(path))
-        for record_batch in pq.ParquetFile(path).iter_batches(batch_size=batch_size):
+    for path in paths:
+        for record_batch in iter_shard_batches(path, batch_size=batch_size):
             yield assign_roles(batch_from_table(record_batch), roles, rng)
 
 
@@ -322,16 +327,14 @@ def load_samples(
     roles: RoleAssignment = RoleAssignment.STORED,
     seed: int = 0,
 ) -> SampleBatch:
-    """Read every sample of the shards into one batch (small data: tests, inspection, plots)."""
+    """Read every sample of the shards into one batch (small data: tests, inspection, plots).
+
+    Raises:
+        ValueError: no shard found; and whatever `iter_batches` raises.
+    """
     paths = shard_paths(source)
     if not paths:
         raise ValueError(f"{source}: no shard files")
-    hashes = {p.name: read_shard_metadata(p).config_hash for p in paths}
-    if len(set(hashes.values())) > 1:
-        raise ValueError(
-            f"{source}: shards made with different configs cannot be stacked: {hashes}; "
-            "read them separately with iter_batches"
-        )
     batches = list(iter_batches(paths, batch_size=1 << 16, roles=roles, seed=seed))
     return concat_batches(batches)
 

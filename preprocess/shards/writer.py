@@ -4,6 +4,10 @@ Samples are buffered up to one row group (`config.row_group_size` rows) and then
 worker's memory is bounded by one row group whatever the input size. The file is written under
 a temporary name in the output directory and renamed (os.replace, atomic on POSIX) only once
 it is whole, with its counts in the footer; an interrupted or failed write leaves no shard.
+
+Integrity: every data page carries a CRC (`write_page_checksum`), checked by every reader of
+the toolkit, and the whole file's blake2b digest is computed before the rename and recorded in
+the shard's manifest part, so `rap inspect --verify` can tell a shard that changed since.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from typing import Any
 import pyarrow.parquet as pq
 
 from preprocess.build.samples import SampleArrays
-from preprocess.config import PreprocessConfig
+from preprocess.config import OnError, PreprocessConfig
 from preprocess.shards.schema import (
     META_STATS,
     SCHEMA_VERSION,
@@ -25,6 +29,7 @@ from preprocess.shards.schema import (
     read_shard_metadata,
     to_record_batch,
 )
+from preprocess.shards.verify import file_blake2b
 from rapio.atomic import temp_path_for
 
 
@@ -52,6 +57,8 @@ class ShardWriter:
         self._pending_rows = 0
         self.rows_written = 0
         self.row_groups = 0
+        self.blake2b: str | None = None
+        """Digest of the committed file (set by `commit`)."""
         self.final_path.parent.mkdir(parents=True, exist_ok=True)
         self._writer: pq.ParquetWriter | None = pq.ParquetWriter(
             self.tmp_path,
@@ -62,6 +69,7 @@ class ShardWriter:
             use_byte_stream_split=byte_stream_split_columns()
             if config.byte_stream_split
             else False,
+            write_page_checksum=True,
         )
 
     def __enter__(self) -> ShardWriter:
@@ -107,6 +115,9 @@ class ShardWriter:
         )
         self._writer.close()
         self._writer = None
+        # Hashed after close (the footer is part of the file), from the page cache: about
+        # 1 GB/s, i.e. ~0.1 ms per 60 KB sample, small beside building and compressing it.
+        self.blake2b = file_blake2b(self.tmp_path)
         os.replace(self.tmp_path, self.final_path)
         return self.final_path
 
@@ -121,14 +132,16 @@ class ShardWriter:
 
 
 def shard_is_complete(
-    path: str | Path, config: PreprocessConfig, input_bytes: int | None = None
+    path: str | Path, config: PreprocessConfig, fingerprint: dict[str, Any] | None = None
 ) -> tuple[bool, str]:
     """Whether an existing shard can be kept by a re-run with this config.
 
     Complete means: readable footer, our schema version, the same config hash, the stats that
-    `commit` writes last, and (when `input_bytes` is given) an input file of the same size as
-    the one the shard was made from. Existence alone is not enough (a shard from other
-    settings, another schema version or a since-replaced input must be redone).
+    `commit` writes last, (when `fingerprint` is given) an input with the same content
+    fingerprint as the one the shard was made from (`preprocess.inputs.fingerprint`), and,
+    under `--on-error fail`, no record skipped (a shard written with `--on-error skip` that
+    dropped records is redone, so that a fail run never keeps a shard with holes in it).
+    Existence alone is not enough.
 
     Returns:
         (complete, reason in words when it is not).
@@ -146,7 +159,17 @@ def shard_is_complete(
         return False, f"config hash {meta.config_hash} != {config.hash}"
     if meta.stats is None:
         return False, "no stats in footer"
-    recorded = meta.source.get("input_bytes")
-    if input_bytes is not None and recorded is not None and recorded != input_bytes:
-        return False, f"input is now {input_bytes} bytes, the shard was made from {recorded}"
+    if fingerprint is not None:
+        recorded = meta.source.get("fingerprint")
+        if recorded is None:
+            return False, "the shard records no input fingerprint (made by an older rap)"
+        if recorded != fingerprint:
+            changed = sorted(k for k in fingerprint if recorded.get(k) != fingerprint[k])
+            return False, f"the input changed since the shard was made ({', '.join(changed)})"
+    skipped = int(meta.stats.get("bad_records", 0) or 0)
+    if config.on_error is OnError.FAIL and skipped:
+        return False, (
+            f"made with --on-error skip ({skipped} bad records skipped); --on-error fail "
+            "redoes it"
+        )
     return True, "complete"

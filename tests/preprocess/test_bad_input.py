@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from preprocess.config import OnError, PreprocessConfig
+from preprocess.data.loader import load_samples
 from preprocess.pipeline import run_preprocess
 from preprocess.womd.tfrecord import encode_record
 from tests.preprocess.scene_builders import make_scenario, scenario_to_proto_bytes
@@ -145,13 +146,30 @@ def test_invalid_current_step_is_a_counted_skip_with_location(tmp_path: Path) ->
     assert manifest["skips"] == {"agent_invalid_at_current_step": 1}
 
 
-def test_earlier_shard_survives_a_failed_overwrite(tmp_path: Path) -> None:
+@pytest.mark.parametrize("overwrite", [False, True], ids=["replaced-input", "overwrite"])
+def test_earlier_shard_of_a_now_failing_file_is_moved_aside(
+    tmp_path: Path, overwrite: bool
+) -> None:
+    # The input is replaced by a broken one (or redone with --overwrite): the earlier shard
+    # is not this input's any more, so it must not stay where loaders read (`*.parquet`),
+    # but its bytes are not lost either.
     folder, good, _ = _setup(tmp_path, _good())
     out = tmp_path / "out"
     assert run_preprocess([folder], out, show_progress=False).exit_code == 0
     before = (out / "b_bad.tfrecord.parquet").read_bytes()
     (folder / "b_bad.tfrecord").write_bytes(_truncated())
-    summary = run_preprocess([folder], out, overwrite=True, show_progress=False)
+    summary = run_preprocess([folder], out, overwrite=overwrite, show_progress=False)
     assert summary.exit_code == 1
-    assert (out / "b_bad.tfrecord.parquet").read_bytes() == before  # not lost, not corrupted
+    assert not (out / "b_bad.tfrecord.parquet").exists()
+    previous = out / "b_bad.tfrecord.parquet.previous"
+    assert previous.read_bytes() == before  # not lost, not corrupted
+    (failed,) = summary.failed
+    assert failed.previous_shard == str(previous)
+    assert any("moved to b_bad.tfrecord.parquet.previous" in e for e in failed.errors)
     _assert_good_shard_whole(out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["files_by_status"] == {"failed": 1, "kept": 1} if not overwrite else {
+        "failed": 1, "written": 1,
+    }  # fmt: skip
+    assert manifest["totals"]["samples"] == 2  # the good shard only
+    assert load_samples(out).scenario_id == ["synthetic-0", "synthetic-1"]

@@ -1,0 +1,84 @@
+"""Reading shards safely: page CRCs checked, every error naming the shard, one config per set.
+
+Every reader of the toolkit (the loader, `rap inspect`, `rap plot scene`) goes through these,
+so a corrupt shard is named by file wherever it is read, and a folder whose shards were made
+with different configs is refused by every entry point rather than mixed into one batch.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from preprocess.shards.schema import ShardMetadata, check_schema_version, read_shard_metadata
+
+
+class CorruptShardError(ValueError):
+    """A shard whose bytes cannot be read back (bad page CRC, truncated, garbled)."""
+
+
+class MixedConfigError(ValueError):
+    """Shards of one set were made with different preprocessing configs."""
+
+
+def open_shard(path: str | Path) -> pq.ParquetFile:
+    """Open a shard with page-CRC verification on.
+
+    Raises:
+        CorruptShardError: naming the file when its footer cannot be read.
+    """
+    path = Path(path)
+    try:
+        return pq.ParquetFile(path, page_checksum_verification=True)
+    except (OSError, pa.ArrowException) as exc:
+        raise CorruptShardError(f"{path}: corrupt shard, footer unreadable ({exc})") from exc
+
+
+def iter_shard_batches(
+    path: str | Path, batch_size: int, columns: Sequence[str] | None = None
+) -> Iterator[pa.RecordBatch]:
+    """Record batches of one shard; any read error becomes a `CorruptShardError` naming it."""
+    path = Path(path)
+    pf = open_shard(path)
+    it = pf.iter_batches(batch_size=batch_size, columns=list(columns) if columns else None)
+    while True:
+        try:
+            batch = next(it)
+        except StopIteration:
+            return
+        except (OSError, pa.ArrowException) as exc:
+            raise CorruptShardError(f"{path}: corrupt shard, data unreadable ({exc})") from exc
+        yield batch
+
+
+def check_shard_set(paths: Sequence[Path]) -> list[ShardMetadata]:
+    """Footers of a set of shards read together: one schema version, one config hash.
+
+    Raises:
+        SchemaVersionError: a shard of another schema version (naming it).
+        MixedConfigError: naming the shards of each config hash.
+        ValueError: a footer that is not a rap shard's (naming it).
+    """
+    metas = [read_shard_metadata(p) for p in paths]
+    for meta in metas:
+        check_schema_version(meta)
+    by_hash: dict[str, list[str]] = {}
+    for meta in metas:
+        by_hash.setdefault(meta.config_hash, []).append(meta.path.name)
+    if len(by_hash) > 1:
+        groups = "; ".join(
+            f"config {h}: {', '.join(_abbreviate(names))}" for h, names in sorted(by_hash.items())
+        )
+        raise MixedConfigError(
+            f"shards made with different preprocessing configs cannot be read as one set "
+            f"({groups}); re-run `rap preprocess` with one config or read them separately"
+        )
+    return metas
+
+
+def _abbreviate(names: list[str], keep: int = 3) -> list[str]:
+    return names if len(names) <= keep else [*names[:keep], f"... ({len(names)} shards)"]
+
