@@ -631,42 +631,70 @@ class _Progress:
 
 
 def render_summary(summary: Summary, console: Any = None) -> None:
-    """Print the final summary table (rich): one row per file, totals, errors."""
+    """Print the final summary (rich): one row per file, totals, what was kept, errors.
+
+    The table fits an 80-column terminal: shard names are shortened in the middle rather
+    than wrapped, and the skip reasons are summed below the table instead of a wide column.
+    """
     from rich.console import Console
-    from rich.table import Table
+
+    from preprocess.display import (
+        compact_table,
+        elide_middle,
+        name_column_width,
+        short_shard_name,
+    )
 
     console = console or Console(stderr=True)
-    table = Table(title=f"rap preprocess -> {summary.out_dir}")
-    table.add_column("shard", overflow="fold", min_width=16)
-    table.add_column("status")
-    for col in ("records", "samples"):
-        table.add_column(col, justify="right")
-    table.add_column("skips", overflow="fold")
-    table.add_column("KB/sample", justify="right")
-    table.add_column("ms/record", justify="right")
-    for r in summary.reports:
+    names = [short_shard_name(r.shard) for r in summary.reports]
+    headers = {"status": 7, "records": 7, "samples": 7, "KB/sample": 9, "ms/rec": 6}
+    width = name_column_width(console.width, names, headers.values())
+    table = compact_table(f"rap preprocess -> {summary.out_dir}")
+    table.add_column("shard (.parquet)", no_wrap=True, min_width=min(width, 16))
+    for col, col_width in headers.items():
+        justify = "left" if col == "status" else "right"
+        table.add_column(col, justify=justify, no_wrap=True, min_width=col_width)
+    for r, name in zip(summary.reports, names, strict=True):
         per_sample = f"{r.bytes / r.samples / 1e3:.1f}" if r.samples else "-"
         ms = f"{1e3 * r.timings_s.get('total', 0.0) / r.records:.1f}" if r.records else "-"
-        skips = ", ".join(f"{k} {v}" for k, v in r.skips.items()) or "-"
         style = "red" if r.status == "failed" else None
         table.add_row(
-            r.shard,
-            r.status,
-            str(r.records),
-            str(r.samples),
-            skips,
-            per_sample,
-            ms,
+            elide_middle(name, width), r.status, str(r.records), str(r.samples), per_sample, ms,
             style=style,
-        )
+        )  # fmt: skip
     console.print(table)
     statuses = Counter(r.status for r in summary.reports)
     by_status = ", ".join(f"{v} {k}" for k, v in sorted(statuses.items()))
+    skips: Counter[str] = Counter()
+    for r in summary.reports:
+        skips.update(r.skips)
     console.print(
         f"{len(summary.reports)} files ({by_status}), "
         f"{summary.total('records')} records, {summary.total('samples')} samples, "
         f"{summary.wall_s:.2f} s; manifest: {summary.out_dir / 'manifest.json'}"
     )
+    if skips:
+        console.print("skipped: " + ", ".join(f"{k} {v}" for k, v in sorted(skips.items())))
+    kept = [r for r in summary.reports if r.status == "kept"]
+    if kept:
+        with_skips = [r for r in kept if r.bad_records]
+        console.print(
+            f"kept {len(kept)} complete shards of earlier runs (same config hash "
+            f"{kept[0].config_hash}, same input fingerprint)"
+            + (
+                f"; {len(with_skips)} of them made with --on-error skip hold "
+                f"{sum(r.bad_records for r in with_skips)} skipped bad records"
+                if with_skips
+                else ""
+            )
+        )
+    if summary.removed_temporaries:
+        console.print(
+            f"removed {len(summary.removed_temporaries)} temporary files left by an earlier, "
+            "interrupted run"
+        )
+    for problem in summary.input_problems:
+        console.print(f"[red]error[/red] {problem}")
     for r in summary.reports:
         for msg in r.errors:
             console.print(
@@ -674,3 +702,10 @@ def render_summary(summary: Summary, console: Any = None) -> None:
                 if r.status == "failed"
                 else f"[yellow]warning[/yellow] {msg}"
             )
+    stale = summary.manifest.get("stale", {})
+    if stale:
+        console.print(
+            f"[yellow]warning[/yellow] {len(stale)} manifest parts are stale (see "
+            f"'stale' in {summary.out_dir / 'manifest.json'}): "
+            + "; ".join(f"{k}: {v}" for k, v in list(stale.items())[:3])
+        )

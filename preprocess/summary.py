@@ -14,12 +14,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from preprocess.build.samples import AGENT_FEATURES
 from preprocess.data.loader import batch_from_table, shard_paths
 from preprocess.shards.manifest import MANIFEST_NAME
+from preprocess.shards.reader import iter_shard_batches, open_shard
 from preprocess.shards.schema import check_schema_version, read_shard_metadata
+from preprocess.shards.verify import VerifyReport, verify_shards
 from preprocess.womd.scenario import WOMD_CURRENT_INDEX, MapType, ObjectType
 
 
@@ -58,6 +59,7 @@ class InspectReport:
     map_types: Counter[str] = field(default_factory=Counter)
     sample: dict[str, Any] = field(default_factory=dict)
     manifest: dict[str, Any] | None = None
+    verify: VerifyReport | None = None
 
     @property
     def num_samples(self) -> int:
@@ -65,21 +67,33 @@ class InspectReport:
         return sum(int(s["rows"]) for s in self.shards)
 
 
-def inspect_shards(source: str | Path, sample_index: int = 0) -> InspectReport:
+def inspect_shards(
+    source: str | Path, sample_index: int = 0, verify: bool = False
+) -> InspectReport:
     """Collect schema, counts, value ranges and one summarised sample of shards.
 
     Args:
         source: a shard file or an output directory.
         sample_index: which sample (over all shards, in order) to summarise.
+        verify: also verify every shard (`preprocess.shards.verify`); the shards that fail
+            are listed in `report.verify` and left out of the statistics.
 
     Raises:
         SchemaVersionError: a shard of another schema version.
+        CorruptShardError: an unreadable shard (without `verify`), naming it.
+        IndexError: `sample_index` out of range.
         ValueError: no shard found.
     """
     paths = shard_paths(source)
     if not paths:
         raise ValueError(f"{source}: no *.parquet shards")
+    if sample_index < 0:
+        raise IndexError(f"sample index {sample_index} out of range (must be >= 0)")
     report = InspectReport()
+    if verify:
+        report.verify = verify_shards(source)
+        bad = {c.shard for c in report.verify.bad}
+        paths = [p for p in paths if p.name not in bad]
     manifest_path = Path(source) / MANIFEST_NAME
     if manifest_path.is_file():
         report.manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
@@ -91,16 +105,16 @@ def inspect_shards(source: str | Path, sample_index: int = 0) -> InspectReport:
     for path in paths:
         meta = read_shard_metadata(path)
         check_schema_version(meta)
-        pf = pq.ParquetFile(path)
+        pf = open_shard(path)
         if not report.schema:
-            report.schema = [(f.name, str(f.type)) for f in pf.schema_arrow]
+            report.schema = [(f.name, _type_name(f.type)) for f in pf.schema_arrow]
             report.config = meta.config
         report.shards.append({
             "shard": path.name, "rows": pf.metadata.num_rows, "row_groups": pf.num_row_groups,
             "bytes": path.stat().st_size, "schema_version": meta.schema_version,
             "config_hash": meta.config_hash, "format": meta.source.get("format", "?"),
         })  # fmt: skip
-        for rb in pf.iter_batches(batch_size=256):
+        for rb in iter_shard_batches(path, batch_size=256):
             batch = batch_from_table(rb)
             _accumulate(report, batch)
             if not report.sample and sample_index < seen + len(batch):
@@ -108,7 +122,18 @@ def inspect_shards(source: str | Path, sample_index: int = 0) -> InspectReport:
                 report.sample["index"] = sample_index
                 report.sample["shard"] = path.name
             seen += len(batch)
+    if not report.sample and seen and sample_index >= seen:
+        raise IndexError(f"sample index {sample_index} out of range ({seen} samples)")
     return report
+
+
+def _type_name(typ: Any) -> str:
+    """Short type name: `tensor float (52, 91, 7)` instead of the extension type's repr."""
+    shape = getattr(typ, "shape", None)
+    value_type = getattr(typ, "value_type", None)
+    if shape is not None and value_type is not None:
+        return f"tensor {value_type} ({', '.join(str(d) for d in shape)})"
+    return str(typ)
 
 
 def _accumulate(report: InspectReport, batch: Any) -> None:
@@ -164,34 +189,53 @@ def summarise_sample(batch: Any, i: int) -> dict[str, Any]:
 
 
 def render_inspect(report: InspectReport, console: Any = None) -> None:
-    """Print an `InspectReport` as rich tables."""
+    """Print an `InspectReport` as rich tables (readable in an 80-column terminal)."""
     from rich.console import Console
-    from rich.table import Table
+
+    from preprocess.display import (
+        compact_table,
+        elide_middle,
+        name_column_width,
+        short_shard_name,
+    )
 
     console = console or Console()
-    shards = Table(title=f"shards ({len(report.shards)}, {report.num_samples} samples)")
-    for col in ("shard", "format", "rows", "row groups", "bytes", "KB/sample", "schema", "config"):
-        shards.add_column(col, overflow="fold")
-    for s in report.shards:
+    names = [short_shard_name(str(s["shard"])) for s in report.shards]
+    headers = {"format": 10, "rows": 6, "groups": 6, "MB": 7, "KB/sample": 9}
+    width = name_column_width(console.width, names, headers.values())
+    shards = compact_table(f"shards ({len(report.shards)}, {report.num_samples} samples)")
+    shards.add_column("shard (.parquet)", no_wrap=True, min_width=min(width, 16))
+    for col, col_width in headers.items():
+        justify = "left" if col == "format" else "right"
+        shards.add_column(col, no_wrap=True, justify=justify, min_width=col_width)
+    for s, name in zip(report.shards, names, strict=True):
         per = f"{s['bytes'] / s['rows'] / 1e3:.1f}" if s["rows"] else "-"
         shards.add_row(
-            s["shard"], s["format"], str(s["rows"]), str(s["row_groups"]), str(s["bytes"]), per,
-            str(s["schema_version"]), s["config_hash"],
+            elide_middle(name, width), s["format"], str(s["rows"]), str(s["row_groups"]),
+            f"{s['bytes'] / 1e6:.2f}", per,
         )  # fmt: skip
     console.print(shards)
-    schema = Table(title="schema")
-    schema.add_column("column")
+    by_config = Counter((s["schema_version"], s["config_hash"]) for s in report.shards)
+    for (version, config_hash), count in sorted(by_config.items()):
+        console.print(f"schema version {version}, config hash {config_hash}: {count} shards")
+    if len(by_config) > 1:
+        console.print(
+            "[red]error[/red] the shards were made with different configs: the loader refuses "
+            "to read them as one set"
+        )
+    schema = compact_table("schema")
+    schema.add_column("column", no_wrap=True)
     schema.add_column("type", overflow="fold")
     for name, typ in report.schema:
         schema.add_row(name, typ)
     console.print(schema)
-    ranges = Table(title="value ranges (valid entries)")
+    ranges = compact_table("value ranges (valid entries)")
     for col in ("quantity", "min", "mean", "max", "count"):
         ranges.add_column(col, justify="right" if col != "quantity" else "left")
     for name, r in report.ranges.items():
         ranges.add_row(name, f"{r.lo:.3g}", f"{r.mean:.3g}", f"{r.hi:.3g}", str(r.count))
     console.print(ranges)
-    counts = Table(title="counts")
+    counts = compact_table("counts")
     counts.add_column("agent types (valid rows)")
     counts.add_column("map chunk types")
     left = [f"{k}: {v}" for k, v in report.agent_types.most_common()]
@@ -200,7 +244,9 @@ def render_inspect(report: InspectReport, console: Any = None) -> None:
         counts.add_row(left[i] if i < len(left) else "", right[i] if i < len(right) else "")
     console.print(counts)
     if report.sample:
-        sample = Table(title=f"sample {report.sample['index']} of {report.sample.get('shard', '')}")
+        sample = compact_table(
+            f"sample {report.sample['index']} of {report.sample.get('shard', '')}"
+        )
         sample.add_column("field")
         sample.add_column("value", overflow="fold")
         for k, v in report.sample.items():
@@ -213,3 +259,12 @@ def render_inspect(report: InspectReport, console: Any = None) -> None:
             f"totals {m.get('totals')}, skips {m.get('skips')}, "
             f"config hashes {m.get('config_hashes')}"
         )
+    if report.verify is not None:
+        v = report.verify
+        good = len(v.checks) - len(v.bad)
+        console.print(
+            f"verify: {good} of {len(v.checks)} shards match their manifest checksum and read "
+            "back with valid page CRCs"
+        )
+        for line in v.messages:
+            console.print(f"[red]error[/red] {line}")

@@ -71,7 +71,7 @@ def preprocess_cmd(
 ) -> None:
     """Run `preprocess.pipeline.run_preprocess` (help text: _PREPROCESS_HELP)."""
     from preprocess.config import PreprocessConfig
-    from preprocess.pipeline import render_summary, run_preprocess
+    from preprocess.pipeline import PreprocessInterrupted, render_summary, run_preprocess
     from preprocess.womd.scenario import SourceFormat
 
     config = PreprocessConfig(pairs=pairs, on_error=on_error)
@@ -89,6 +89,10 @@ def preprocess_cmd(
             inputs, out, config, workers=workers, shard=_parse_shard(shard), fmt=source_format,
             overwrite=overwrite, show_progress=progress,
         )  # fmt: skip
+    except PreprocessInterrupted as exc:
+        render_summary(exc.summary)
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(exc.exit_code) from None
     except (FileNotFoundError, ValueError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
@@ -101,18 +105,29 @@ def inspect_cmd(
     path: Annotated[
         Path, typer.Argument(help="A shard file or an output directory.", show_default=False)
     ],
-    index: Annotated[int, typer.Option(help="Which sample to summarise.")] = 0,
+    index: Annotated[int, typer.Option(help="Which sample to summarise.", min=0)] = 0,
+    verify: Annotated[
+        bool,
+        typer.Option(
+            "--verify",
+            help="Also read every page back (CRCs) and compare each shard's blake2b digest "
+            "and size with its manifest part. Exit code 1 when a shard does not verify.",
+        ),
+    ] = False,
 ) -> None:
     """Show the schema, counts, value ranges and one sample of Parquet shards."""
-    from preprocess.shards.schema import SchemaVersionError
     from preprocess.summary import inspect_shards, render_inspect
 
     try:
-        report = inspect_shards(path, sample_index=index)
-    except (SchemaVersionError, ValueError, OSError) as exc:
+        report = inspect_shards(path, sample_index=index, verify=verify)
+    except IndexError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--index") from None
+    except (ValueError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     render_inspect(report)
+    if report.verify is not None and report.verify.bad:
+        raise typer.Exit(1)
 
 
 @plot_app.command("scene")

@@ -78,22 +78,26 @@ def _read_all_pages(path: Path) -> str | None:
     return None
 
 
-def verify_shards(folder: str | Path) -> VerifyReport:
-    """Check every `*.parquet` of an output folder against its manifest part.
+def verify_shards(source: str | Path) -> VerifyReport:
+    """Check every `*.parquet` of an output folder (or one shard) against its manifest part.
 
     Args:
-        folder: a `rap preprocess` output folder.
+        source: a `rap preprocess` output folder, or one shard file in it.
 
     Raises:
-        ValueError: `folder` is not a folder.
+        ValueError: `source` is neither a folder nor a file.
     """
     from preprocess.shards.manifest import part_path
 
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise ValueError(f"{folder}: --verify needs an output folder (with its _manifest/)")
+    source = Path(source)
+    if source.is_dir():
+        folder, paths = source, sorted(source.glob("*.parquet"))
+    elif source.is_file():
+        folder, paths = source.parent, [source]
+    else:
+        raise ValueError(f"{source}: no such shard file or folder")
     report = VerifyReport(folder)
-    for path in sorted(folder.glob("*.parquet")):
+    for path in paths:
         part_file = part_path(folder, path.name)
         problem = _read_all_pages(path)
         if problem is not None:
