@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -24,20 +23,10 @@ from planning.evaluate import (
     summaries,
     sweep_rows,
 )
+from planning.modes import RowSet
 from planning.predictor import OraclePredictor, Predictor
 from planning.report import print_table, write_results
 from sim.scenes import scene_episodes
-
-
-class RowSet(str, Enum):
-    """Named sets of rows for `rap plan`."""
-
-    TABLE1 = "table1"  # the paper's six rows (needs trained checkpoints)
-    ORACLE = "oracle"  # reference rows with the simulator's model
-    ALL = "all"  # table1 + oracle
-    SWEEP = "sweep"  # cost vs number of samples (figure), CVAE / RAP
-    ORACLE_SWEEP = "oracle-sweep"  # cost vs number of samples with the oracles
-    NONE = "none"  # only the --row rows
 
 
 def select_rows(

@@ -49,6 +49,14 @@ class OnError(str, enum.Enum):
     SKIP = "skip"
 
 
+class FormatChoice(str, enum.Enum):
+    """`--format` of `rap preprocess`: detect per file, or force one `SourceFormat`."""
+
+    AUTO = "auto"
+    SCENARIO = "scenario"
+    TF_EXAMPLE = "tf_example"
+
+
 @dataclass(frozen=True)
 class PreprocessConfig:
     """Settings of `rap preprocess`. Validated on construction; hashed for the shard metadata.

@@ -451,9 +451,7 @@ def run_preprocess(
         raise ValueError(f"--out {out}: exists and is not a folder")
     scan = scan_inputs(inputs)
     if not scan.files:
-        raise NoInputError(
-            "no input file found" + ("".join(f"\n  {p}" for p in scan.problems) or "")
-        )
+        raise NoInputError("no input file found" + "".join(f"; {p}" for p in scan.problems))
     clashes = find_name_clashes(scan.files)
     if clashes:
         listed = "; ".join(f"{n}: {', '.join(map(str, fs))}" for n, fs in clashes.items())

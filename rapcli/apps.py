@@ -2,11 +2,20 @@
 
 Command modules import heavy libraries (torch, pyarrow, TensorFlow) inside the command
 functions only, so that `rap --help` stays fast.
+
+Errors in command-line values are printed by click as one line (`Error: Invalid value for
+'--epochs': ...`) after the usage line, exit code 2: rich's boxed error panel is switched off
+(`rich_markup_mode=None`) because it wraps a long message over several lines.
 """
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
+
+DISTRIBUTION = "rap-toolkit"
+"""The package name in pyproject.toml (what `rap --version` reports the version of)."""
 
 app = typer.Typer(
     name="rap",
@@ -15,12 +24,42 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
+    rich_markup_mode=None,
 )
+
+
+def version_text() -> str:
+    """Return `rap <version>` of the installed package (or of the source tree)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"rap {version(DISTRIBUTION)}"
+    except PackageNotFoundError:
+        return "rap (version unknown: the package is not installed)"
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", help="Print the version and exit.", is_eager=True,
+            callback=_print_version,
+        ),
+    ] = False,
+) -> None:
+    """RAP: risk-aware prediction for robust planning (CoRL 2022)."""  # fmt: skip
 
 
 def _group(help_text: str) -> typer.Typer:
     """Make a command group that prints its help when called without a subcommand."""
-    return typer.Typer(help=help_text, no_args_is_help=True)
+    return typer.Typer(help=help_text, no_args_is_help=True, rich_markup_mode=None)
 
 
 train_app = _group("Train the CVAE forecaster, then the risk-biased encoder.")

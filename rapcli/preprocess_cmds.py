@@ -11,7 +11,8 @@ from typing import Annotated
 
 import typer
 
-from preprocess.config import OnError, PairMode  # stdlib-only module: cheap at start-up
+from preprocess.config import FormatChoice, OnError, PairMode  # stdlib-only: cheap at start-up
+from rapcli import validate
 from rapcli.apps import app, bench_app, plot_app
 
 _PREPROCESS_HELP = (
@@ -40,13 +41,23 @@ def _parse_shard(spec: str) -> tuple[int, int]:
     return i, n
 
 
+def _check_shard(spec: str) -> str:
+    _parse_shard(spec)
+    return spec
+
+
 @app.command("preprocess", help=_PREPROCESS_HELP)
 def preprocess_cmd(
     inputs: Annotated[
         list[str],
         typer.Argument(help="WOMD TFRecord files, directories or globs.", show_default=False),
     ],
-    out: Annotated[Path, typer.Option("--out", help="Output directory of the Parquet shards.")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out", help="Output directory of the Parquet shards.", callback=validate.out_dir
+        ),
+    ],
     pairs: Annotated[
         PairMode,
         typer.Option(
@@ -55,15 +66,20 @@ def preprocess_cmd(
         ),
     ] = PairMode.INTERACTIVE,
     fmt: Annotated[
-        str,
+        FormatChoice,
         typer.Option(
             "--format", help="Record format: auto (detect per file), scenario, tf_example."
         ),
-    ] = "auto",
-    workers: Annotated[int, typer.Option(help="Worker processes (files run in parallel).")] = 1,
+    ] = FormatChoice.AUTO,
+    workers: Annotated[
+        int, typer.Option(help="Worker processes (files run in parallel).", min=1)
+    ] = 1,
     shard: Annotated[
         str,
-        typer.Option(help="This host's share i/n of the sorted input files (every n-th from i)."),
+        typer.Option(
+            help="This host's share i/n of the sorted input files (every n-th from i).",
+            callback=_check_shard,
+        ),
     ] = "0/1",
     on_error: Annotated[OnError, typer.Option("--on-error", help=_ON_ERROR_HELP)] = OnError.FAIL,
     overwrite: Annotated[bool, typer.Option(help="Redo shards that are already complete.")] = False,
@@ -75,15 +91,7 @@ def preprocess_cmd(
     from preprocess.womd.scenario import SourceFormat
 
     config = PreprocessConfig(pairs=pairs, on_error=on_error)
-    if fmt == "auto":
-        source_format = None
-    else:
-        try:
-            source_format = SourceFormat(fmt)
-        except ValueError:
-            raise typer.BadParameter(
-                f"--format must be auto, scenario or tf_example, got {fmt!r}"
-            ) from None
+    source_format = None if fmt is FormatChoice.AUTO else SourceFormat(fmt.value)
     try:
         summary = run_preprocess(
             inputs, out, config, workers=workers, shard=_parse_shard(shard), fmt=source_format,
@@ -136,9 +144,11 @@ def plot_scene_cmd(
         Path, typer.Argument(help="A shard file or an output directory.", show_default=False)
     ],
     index: Annotated[
-        int, typer.Option("--index", help="Sample index (over the shards, in order).")
+        int, typer.Option("--index", help="Sample index (over the shards, in order).", min=0)
     ] = 0,
-    out: Annotated[Path, typer.Option("--out", help="PNG to write.")] = Path("scene.png"),
+    out: Annotated[
+        Path, typer.Option("--out", help="PNG to write.", callback=validate.out_file)
+    ] = Path("scene.png"),
     swapped: Annotated[
         bool, typer.Option(help="Draw with the roles swapped (ego predicted).")
     ] = False,
@@ -166,11 +176,12 @@ def bench_preprocess_cmd(
         ),
     ] = None,
     pairs: Annotated[PairMode, typer.Option(help="Pair mode.")] = PairMode.INTERACTIVE,
-    repeats: Annotated[int, typer.Option(help="Runs per file; the best is reported.")] = 5,
+    repeats: Annotated[int, typer.Option(help="Runs per file; the best is reported.", min=1)] = 5,
     replicate: Annotated[
         int,
         typer.Option(
-            help="Repeat each file's records N times so per-file costs amortise as in real shards."
+            help="Repeat each file's records N times so per-file costs amortise as in real shards.",
+            min=1,
         ),
     ] = 20,
 ) -> None:
@@ -178,8 +189,12 @@ def bench_preprocess_cmd(
     from preprocess.bench import render_bench, run_bench
     from preprocess.config import PreprocessConfig
 
-    results = run_bench(
-        list(inputs) if inputs else None, PreprocessConfig(pairs=pairs),
-        repeats=repeats, replicate=replicate,
-    )  # fmt: skip
+    try:
+        results = run_bench(
+            list(inputs) if inputs else None, PreprocessConfig(pairs=pairs),
+            repeats=repeats, replicate=replicate,
+        )  # fmt: skip
+    except FileNotFoundError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
     render_bench(results)

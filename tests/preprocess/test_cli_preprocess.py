@@ -72,7 +72,7 @@ def test_preprocess_failure_exit_code_and_message(inputs: Path, tmp_path: Path) 
         (["--shard", "4/2"], "need 0 <= i < n"),
         (["--shard", "x"], "must look like i/n"),
         (["--pairs", "bogus"], "bogus"),
-        (["--format", "csv"], "--format must be auto"),
+        (["--format", "csv"], "'csv' is not one of 'auto', 'scenario', 'tf_example'"),
     ],
     ids=["shard-range", "shard-syntax", "pairs", "format"],
 )

@@ -1,0 +1,121 @@
+"""Shared Typer callbacks: a wrong command-line value ends in one line naming the option, exit 2.
+
+Each callback runs when its option is parsed, before the command body, so a bad value never
+reaches the library (where it would end in a traceback, or after minutes of work). Heavy
+modules (torch) are imported inside the callbacks only, so `rap --help` stays fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import typer
+
+T = TypeVar("T")
+
+
+def positive(value: T) -> T:
+    """Reject a number (or each number of a list) below 1; None passes (an unset override)."""
+    values: list[Any] = list(value) if isinstance(value, (list, tuple)) else [value]
+    for v in values:
+        if v is not None and v < 1:
+            raise typer.BadParameter(f"must be >= 1, got {v}")
+    return value
+
+
+def positive_float(value: T) -> T:
+    """Reject a number that is not > 0; None passes."""
+    if value is not None and not value > 0:  # type: ignore[operator]
+        raise typer.BadParameter(f"must be > 0, got {value}")
+    return value
+
+
+def out_dir(value: Path | None) -> Path | None:
+    """Check an output folder: it may not exist yet, but must not be a regular file."""
+    if value is not None and value.exists() and not value.is_dir():
+        raise typer.BadParameter(f"{value} is a regular file, not a folder")
+    return value
+
+
+def out_file(value: Path | None) -> Path | None:
+    """Check an output file: not an existing folder, and its folder not a regular file."""
+    if value is None:
+        return value
+    if value.is_dir():
+        raise typer.BadParameter(f"{value} is a folder; give a file name")
+    parent = value.parent
+    if parent.exists() and not parent.is_dir():
+        raise typer.BadParameter(f"{parent} is a regular file, not a folder")
+    return value
+
+
+def in_file(value: Path | None) -> Path | None:
+    """Check an input file: it must exist."""
+    if value is not None and not value.is_file():
+        what = "a folder, not a file" if value.is_dir() else "no such file"
+        raise typer.BadParameter(f"{value}: {what}")
+    return value
+
+
+def run_dir(value: Path | None) -> Path | None:
+    """Check a training run folder (holding best.pt) or a checkpoint file (*.pt)."""
+    if value is None:
+        return value
+    if value.is_file():
+        if value.suffix != ".pt":
+            raise typer.BadParameter(f"{value}: not a checkpoint (*.pt) nor a run folder")
+        return value
+    if not value.is_dir():
+        raise typer.BadParameter(f"{value}: no such run folder")
+    if not (value / "best.pt").is_file():
+        found = sorted(p.name for p in value.iterdir())[:5]
+        raise typer.BadParameter(
+            f"{value}: not a training run folder (no best.pt; holds "
+            f"{', '.join(found) if found else 'nothing'})"
+        )
+    return value
+
+
+def enum_values(target: str) -> Callable[[Any], Any]:
+    """Check a value (or a list of them) against an enum named "module:Class", lazily.
+
+    For enums that live in modules importing torch: the Typer option stays a `str` so that
+    `rap --help` need not import the module, and the value is checked when the command runs.
+    """
+    module_name, class_name = target.split(":")
+
+    def check(value: Any) -> Any:
+        if value is None:
+            return value
+        enum_cls = getattr(importlib.import_module(module_name), class_name)
+        allowed = [str(m.value) for m in enum_cls]
+        for v in value if isinstance(value, (list, tuple)) else [value]:
+            if v not in allowed:
+                raise typer.BadParameter(f"{v!r} is not one of {', '.join(allowed)}")
+        return value
+
+    return check
+
+
+def parse_with(parser: Callable[[str], Any]) -> Callable[[Any], Any]:
+    """Check each value (str or list of str) by parsing it; a ValueError names the option."""
+
+    def check(value: Any) -> Any:
+        if value is None:
+            return value
+        for v in value if isinstance(value, (list, tuple)) else [value]:
+            try:
+                parser(v)
+            except (ValueError, TypeError) as exc:
+                raise typer.BadParameter(str(exc)) from None
+        return value
+
+    return check
+
+
+def fail(option: str, exc: BaseException) -> typer.BadParameter:
+    """Return a BadParameter for an error the library found in an option's value (to raise)."""
+    return typer.BadParameter(str(exc), param_hint=option)
