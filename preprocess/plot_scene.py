@@ -74,16 +74,18 @@ def read_sample(
 
     Raises:
         IndexError: naming the number of samples when `index` is out of range.
+        CorruptShardError: naming a shard whose pages do not read back (page CRCs checked).
     """
-    import pyarrow.parquet as pq
+    from preprocess.shards.reader import iter_shard_batches, open_shard
 
     seen = 0
     for path in shard_paths(shard):
-        pf = pq.ParquetFile(path)
-        rows = pf.metadata.num_rows
+        rows = open_shard(path).metadata.num_rows
         if index < seen + rows:
-            table = pf.read().slice(index - seen, 1)
-            return assign_roles(batch_from_table(table), roles)
+            for batch in iter_shard_batches(path, batch_size=256):
+                if index < seen + batch.num_rows:
+                    return assign_roles(batch_from_table(batch.slice(index - seen, 1)), roles)
+                seen += batch.num_rows
         seen += rows
     raise IndexError(f"{shard}: sample index {index} out of range ({seen} samples)")
 

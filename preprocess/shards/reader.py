@@ -28,9 +28,12 @@ def open_shard(path: str | Path) -> pq.ParquetFile:
     """Open a shard with page-CRC verification on.
 
     Raises:
+        ValueError: naming the file when it does not exist.
         CorruptShardError: naming the file when its footer cannot be read.
     """
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such shard file")
     try:
         return pq.ParquetFile(path, page_checksum_verification=True)
     except (OSError, pa.ArrowException) as exc:

@@ -226,3 +226,32 @@ def test_output_inside_input_dir_is_not_read_back(inputs: list[Path]) -> None:
     again = run_preprocess([folder], folder, show_progress=False)
     assert len(first.reports) == len(again.reports) == 3
     assert [r.status for r in again.reports] == ["kept"] * 3
+
+
+def test_ctrl_c_in_a_one_process_run_keeps_finished_files(
+    inputs: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Ctrl-C while the second file is half written (KeyboardInterrupt from its 2nd scenario).
+    import preprocess.pipeline as pipeline
+    from preprocess.pipeline import PreprocessInterrupted
+
+    real = pipeline.build_samples
+
+    def interrupted(scenario, config):  # type: ignore[no-untyped-def]
+        if scenario.scenario_id == "synthetic-11":
+            raise KeyboardInterrupt
+        return real(scenario, config)
+
+    monkeypatch.setattr(pipeline, "build_samples", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(PreprocessInterrupted) as info:
+        run_preprocess(inputs, out, show_progress=False)
+    exc = info.value
+    assert exc.exit_code == 130 and exc.signal_name == "SIGINT"
+    assert str(exc).startswith("interrupted by SIGINT: 1 of 3 files finished")
+    assert [r.shard for r in exc.summary.reports] == [f"{inputs[0].name}.parquet"]
+    assert exc.summary.pending == [str(p.resolve()) for p in inputs[1:]]
+    assert sorted(p.name for p in out.glob("*.parquet")) == [f"{inputs[0].name}.parquet"]
+    assert not list(out.glob(".*.tmp")) and not list(out.glob("_manifest/.*.tmp"))
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["files_by_status"] == {"written": 1}
