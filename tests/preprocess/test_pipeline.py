@@ -39,6 +39,14 @@ def _table(path: Path) -> dict:
 
 
 def test_real_records_known_answers(womd_samples: Path, tmp_path: Path) -> None:
+    # Where each pinned number comes from (none from our own decoder):
+    # - the records' README (../shared/womd-samples/README.md, written from the published
+    #   files): scenario ids, objects_of_interest = track ids 625 and 2694 (interactive), an
+    #   empty objects_of_interest, tracks_to_predict indices 72, 43, 42 and sdc index 82
+    #   (regular), objects_of_interest at slots 0 and 7 (tf.Example);
+    # - TensorFlow's own parser (tf.train.Example.FromString, 2026-12-16): `state/id` of
+    #   slots 0 and 7 is 7.0 and 333.0.
+    # The sample counts follow from those and the selection rules in docs/preprocess.md.
     files = sorted(womd_samples.glob("*.tfrecord"))
     inter = run_preprocess(files, tmp_path / "i", PreprocessConfig(), show_progress=False)
     assert inter.exit_code == 0
