@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,6 +24,7 @@ from planning.evaluate import (
 from planning.modes import RowSet
 from planning.predictor import OraclePredictor, Predictor
 from planning.report import print_table, write_results
+from rapio.atomic import atomic_write_json
 from sim.scenes import scene_episodes
 
 
@@ -211,7 +210,5 @@ def run_bench(
     )
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        os.replace(tmp, out)
+        atomic_write_json(out, result)
     return result

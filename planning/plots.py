@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import math
-import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 import torch
 
 from models.cost import TTCCostConfig, ttc_cost_per_step
+from rapio.atomic import atomic_path
 
 
 def _pyplot() -> Any:
@@ -31,9 +31,8 @@ def _pyplot() -> Any:
 
 def _save(fig: Any, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:  # the temporary's suffix is .tmp: name the format
+        fig.savefig(tmp, format=out.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
     return out
 
 

@@ -9,12 +9,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 from rich.table import Table
+
+from rapio.atomic import atomic_write_text
 
 _PREDICTOR_NAMES = {
     "cvae": "unbiased CVAE",
@@ -69,16 +70,56 @@ HEADERS = [
 ]
 
 
+_SHORT_PREDICTOR = {
+    "cvae": "CVAE", "rap": "RAP", "oracle": "oracle", "oracle-prior": "oracle-prior",
+}  # fmt: skip
+_SHORT_PLANNER = {"risk-neutral": "neutral", "risk-sensitive": "sensitive", "reference": "none"}
+CONSOLE_HEADERS = ["predictor", "n", "planner", "sigma", "ped.", "TTC cost", "tracking", "paper"]
+
+
+def _short_pedestrian(scale: float) -> str:
+    return "train" if scale == 1.0 else f"{round((scale - 1) * 100):+d}%"
+
+
+def console_rows(summaries: list[dict[str, Any]]) -> list[list[str]]:
+    """Compact cells of the console table (fits 80 columns; the files keep the long form)."""
+    rows = []
+    for s in summaries:
+        baseline = s["planner"] == "reference"
+        paper = (
+            f"{s['paper_ttc_cost']:.2f}±{s['paper_ttc_cost_pm']:.2f}"
+            if s.get("paper_ttc_cost") is not None
+            else "-"
+        )
+        rows.append([
+            "-" if baseline else _SHORT_PREDICTOR.get(s["predictor"], s["predictor"]),
+            "-" if baseline else str(s["n_samples"]),
+            _SHORT_PLANNER.get(s["planner"], s["planner"]),
+            "-" if s["sigma"] is None else f"{s['sigma']:g}",
+            _short_pedestrian(s["speed_scale"]),
+            f"{s['ttc_cost']:.3f}±{s['ttc_cost_ci95']:.3f}",
+            f"{s['tracking_cost']:.3f}±{s['tracking_cost_ci95']:.3f}",
+            paper,
+        ])  # fmt: skip
+    return rows
+
+
 def print_table(
     summaries: list[dict[str, Any]], title: str, console: Console | None = None
 ) -> None:
-    """Print the rows as a rich table."""
-    table = Table(title=title)
-    for h in HEADERS:
-        table.add_column(h, justify="right" if h in ("samples", "wall s") else "left")
-    for cells in display_rows(summaries):
+    """Print the rows as a compact rich table (80 columns) with a legend line."""
+    table = Table(title=title, box=None, pad_edge=False, header_style="bold")
+    for h in CONSOLE_HEADERS:
+        table.add_column(h, justify="right" if h == "n" else "left", no_wrap=True)
+    for cells in console_rows(summaries):
         table.add_row(*cells)
-    (console or Console()).print(table)
+    console = console or Console()
+    console.print(table)
+    wall = sum(float(s["wall_s"]) for s in summaries)
+    console.print(
+        "ped.: pedestrian speed vs training; TTC and tracking cost: mean ± 95% CI over the "
+        f"episodes; paper: Table 1; wall time {wall:.1f} s (per row in the .md/.csv files)"
+    )
 
 
 def markdown_table(summaries: list[dict[str, Any]]) -> str:
@@ -86,12 +127,6 @@ def markdown_table(summaries: list[dict[str, Any]]) -> str:
     lines = ["| " + " | ".join(HEADERS) + " |", "|" + " --- |" * len(HEADERS)]
     lines += ["| " + " | ".join(cells) + " |" for cells in display_rows(summaries)]
     return "\n".join(lines) + "\n"
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def write_results(
@@ -127,6 +162,6 @@ def write_results(
     paths = []
     for fname, text in files.items():
         path = out_dir / fname
-        _atomic_write(path, text)
+        atomic_write_text(path, text)
         paths.append(path)
     return paths
