@@ -111,3 +111,43 @@ def test_inspect_rejects_wrong_schema_version(inputs: Path, tmp_path: Path) -> N
     result = runner.invoke(app, ["inspect", str(out)])
     assert result.exit_code == 2
     assert "shard schema version 0, this reader expects 1" in " ".join(result.output.split())
+
+
+def test_inspect_verify_names_a_corrupt_shard(inputs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    assert runner.invoke(app, ["preprocess", str(inputs), "--out", str(out),
+                               "--no-progress"]).exit_code == 0  # fmt: skip
+    ok = runner.invoke(app, ["inspect", str(out), "--verify"])
+    assert ok.exit_code == 0, ok.output
+    assert "verify: 2 of 2 shards match their manifest checksum" in " ".join(ok.output.split())
+    shard = out / "b.tfrecord.parquet"
+    raw = bytearray(shard.read_bytes())
+    raw[len(raw) // 3] ^= 0x5A
+    shard.write_bytes(bytes(raw))
+    bad = runner.invoke(app, ["inspect", str(out), "--verify"], env={"COLUMNS": "400"})
+    assert bad.exit_code == 1, bad.output
+    text = " ".join(bad.output.split())
+    assert "verify: 1 of 2 shards" in text and f"error {shard}: " in text
+    plain = runner.invoke(app, ["inspect", str(out)], env={"COLUMNS": "400"})  # CRC names it
+    assert plain.exit_code == 2 and str(shard) in " ".join(plain.output.split())
+
+
+def test_tables_fit_80_columns_with_long_shard_names(tmp_path: Path) -> None:
+    # WOMD-style names (32 characters) must stay on one line each in an 80-column terminal.
+    from rich.console import Console
+
+    from preprocess.pipeline import render_summary, run_preprocess
+    from preprocess.summary import inspect_shards, render_inspect
+
+    names = [f"training.tfrecord-{i:05d}-of-01000" for i in (7, 42, 999)]
+    for name in names:
+        write_records(tmp_path / "in" / name, [scenario_to_proto_bytes(make_scenario(seed=1))])
+    summary = run_preprocess([tmp_path / "in"], tmp_path / "out", show_progress=False)
+    report = inspect_shards(tmp_path / "out")
+    for render, obj in ((render_summary, summary), (render_inspect, report)):
+        console = Console(width=80, record=True)
+        render(obj, console)  # type: ignore[operator]
+        lines = console.export_text().splitlines()
+        assert max(len(line) for line in lines) <= 80
+        for i in (7, 42, 999):  # each shard's row names it, on one line (no folding)
+            assert any(f"{i:05d}-of-01000" in line for line in lines), lines
