@@ -10,9 +10,16 @@ from typing import Annotated
 
 import typer
 
+from rapcli import validate
 from rapcli.apps import fixtures_app
 
 _DEFAULT_DIR = Path(__file__).resolve().parents[1] / "fixtures"
+
+
+def _existing_dir(value: Path) -> Path:
+    if not value.is_dir():
+        raise typer.BadParameter(f"{value}: no such folder")
+    return value
 
 
 @fixtures_app.command(
@@ -22,7 +29,11 @@ _DEFAULT_DIR = Path(__file__).resolve().parents[1] / "fixtures"
 )
 def generate_cmd(
     out: Annotated[
-        Path, typer.Option("--out", help="Directory to write the .tfrecord fixtures into.")
+        Path,
+        typer.Option(
+            "--out", help="Directory to write the .tfrecord fixtures into.",
+            callback=validate.out_dir,
+        ),
     ] = _DEFAULT_DIR,
 ) -> None:
     """Write the fixtures."""
@@ -39,7 +50,10 @@ def generate_cmd(
 )
 def check_cmd(
     fixtures_dir: Annotated[
-        Path, typer.Option("--dir", help="Directory holding the committed fixtures.")
+        Path,
+        typer.Option(
+            "--dir", help="Directory holding the committed fixtures.", callback=_existing_dir
+        ),
     ] = _DEFAULT_DIR,
 ) -> None:
     """Compare the committed fixtures with freshly generated ones."""

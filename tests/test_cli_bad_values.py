@@ -156,6 +156,8 @@ BAD_VALUES = [
     (["preprocess", "{empty}", "--out", "{empty}/o", "--workers", "0"], "'--workers'"),
     (["preprocess", "{empty}", "--out", "{empty}/o"], "no input file found"),
     (["preprocess", "{empty}", "--out", "{empty}/o", "--shard", "1/x"], "--shard"),
+    (["fixtures", "generate", "--out", "{file}"], "'--out'"),
+    (["fixtures", "check", "--dir", "/nonexistent/fixtures"], "'--dir'"),
 ]
 
 
