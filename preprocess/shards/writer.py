@@ -115,8 +115,9 @@ class ShardWriter:
         )
         self._writer.close()
         self._writer = None
-        # Hashed after close (the footer is part of the file), from the page cache: about
-        # 1 GB/s, i.e. ~0.1 ms per 60 KB sample, small beside building and compressing it.
+        # Hashed after close (the footer is part of the file), from the page cache; measured
+        # ~200 MB/s on the loaded 2-core machine (0.3 ms per 60 KB sample, a few % of the
+        # time spent building and compressing it; faster on an idle core).
         self.blake2b = file_blake2b(self.tmp_path)
         os.replace(self.tmp_path, self.final_path)
         return self.final_path
