@@ -228,12 +228,14 @@ def test_cli_bench_and_plots(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     rows = json.loads(bench.read_text())["rows"]
-    assert [r["n_samples"] for r in rows] == [1, 2] and rows[0]["ratio_to_first"] == 1.0
+    assert [r["n_samples"] for r in rows] == [1, 2]
+    # The ratio is the second median over the first (not a constant of the format).
+    assert rows[1]["ratio_to_first"] == pytest.approx(rows[1]["median_ms"] / rows[0]["median_ms"])
     for args in (["planner-time", str(bench)], ["ttc-map"]):
         out = tmp_path / f"{args[0]}.png"
         res = CliRunner().invoke(app, ["plot", *args, "--out", str(out)])
         assert res.exit_code == 0, res.output
-        assert out.stat().st_size > 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
 
 
 def test_linear_fit_known_answer() -> None:
