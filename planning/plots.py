@@ -10,13 +10,13 @@
 from __future__ import annotations
 
 import math
-import os
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from rapio.atomic import atomic_path
 from riskcore.cost import TTCCostConfig, ttc_cost_per_step
 
 
@@ -31,9 +31,8 @@ def _pyplot() -> Any:
 
 def _save(fig: Any, out: Path) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix}")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    os.replace(tmp, out)
+    with atomic_path(out) as tmp:  # the temporary's suffix is .tmp: name the format
+        fig.savefig(tmp, format=out.suffix.lstrip(".") or "png", dpi=120, bbox_inches="tight")
     return out
 
 

@@ -39,6 +39,14 @@ def _table(path: Path) -> dict:
 
 
 def test_real_records_known_answers(womd_samples: Path, tmp_path: Path) -> None:
+    # Where each pinned number comes from (none from our own decoder):
+    # - the records' README (../shared/womd-samples/README.md, written from the published
+    #   files): scenario ids, objects_of_interest = track ids 625 and 2694 (interactive), an
+    #   empty objects_of_interest, tracks_to_predict indices 72, 43, 42 and sdc index 82
+    #   (regular), objects_of_interest at slots 0 and 7 (tf.Example);
+    # - TensorFlow's own parser (tf.train.Example.FromString, 2026-12-16): `state/id` of
+    #   slots 0 and 7 is 7.0 and 333.0.
+    # The sample counts follow from those and the selection rules in docs/preprocess.md.
     files = sorted(womd_samples.glob("*.tfrecord"))
     inter = run_preprocess(files, tmp_path / "i", PreprocessConfig(), show_progress=False)
     assert inter.exit_code == 0
@@ -226,3 +234,32 @@ def test_output_inside_input_dir_is_not_read_back(inputs: list[Path]) -> None:
     again = run_preprocess([folder], folder, show_progress=False)
     assert len(first.reports) == len(again.reports) == 3
     assert [r.status for r in again.reports] == ["kept"] * 3
+
+
+def test_ctrl_c_in_a_one_process_run_keeps_finished_files(
+    inputs: list[Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Ctrl-C while the second file is half written (KeyboardInterrupt from its 2nd scenario).
+    import preprocess.pipeline as pipeline
+    from preprocess.pipeline import PreprocessInterrupted
+
+    real = pipeline.build_samples
+
+    def interrupted(scenario, config):  # type: ignore[no-untyped-def]
+        if scenario.scenario_id == "synthetic-11":
+            raise KeyboardInterrupt
+        return real(scenario, config)
+
+    monkeypatch.setattr(pipeline, "build_samples", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(PreprocessInterrupted) as info:
+        run_preprocess(inputs, out, show_progress=False)
+    exc = info.value
+    assert exc.exit_code == 130 and exc.signal_name == "SIGINT"
+    assert str(exc).startswith("interrupted by SIGINT: 1 of 3 files finished")
+    assert [r.shard for r in exc.summary.reports] == [f"{inputs[0].name}.parquet"]
+    assert exc.summary.pending == [str(p.resolve()) for p in inputs[1:]]
+    assert sorted(p.name for p in out.glob("*.parquet")) == [f"{inputs[0].name}.parquet"]
+    assert not list(out.glob(".*.tmp")) and not list(out.glob("_manifest/.*.tmp"))
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["files_by_status"] == {"written": 1}

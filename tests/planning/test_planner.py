@@ -143,7 +143,10 @@ def test_risk_sensitive_at_least_as_cautious_as_neutral() -> None:
     ep = scene_episodes(EvalScene.SAFER_FAST, 8, seed=5, config=cfg)
     neutral = _solve(ep, cfg, 16, PlannerKind.RISK_NEUTRAL, know_pace=False)
     sensitive = _solve(ep, cfg, 16, PlannerKind.RISK_SENSITIVE, 0.95, know_pace=False)
-    assert float(sensitive[:, -1, 0].mean()) <= float(neutral[:, -1, 0].mean())
+    # Same seeds for both planners, so "at least as cautious" must be strict: identical plans
+    # would mean the risk level is ignored. Measured: 0.16-1.17 m shorter, 0.5 m on average.
+    lag = sensitive[:, -1, 0] - neutral[:, -1, 0]
+    assert bool((lag < 0).all()) and float(lag.mean()) < -0.2, lag
 
 
 def test_evaluate_row_ground_truth_cost_is_lower_than_reference_plan() -> None:
@@ -225,12 +228,14 @@ def test_cli_bench_and_plots(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     rows = json.loads(bench.read_text())["rows"]
-    assert [r["n_samples"] for r in rows] == [1, 2] and rows[0]["ratio_to_first"] == 1.0
+    assert [r["n_samples"] for r in rows] == [1, 2]
+    # The ratio is the second median over the first (not a constant of the format).
+    assert rows[1]["ratio_to_first"] == pytest.approx(rows[1]["median_ms"] / rows[0]["median_ms"])
     for args in (["planner-time", str(bench)], ["ttc-map"]):
         out = tmp_path / f"{args[0]}.png"
         res = CliRunner().invoke(app, ["plot", *args, "--out", str(out)])
         assert res.exit_code == 0, res.output
-        assert out.stat().st_size > 0
+        assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
 
 
 def test_linear_fit_known_answer() -> None:
