@@ -9,6 +9,7 @@ map: one pass per scenario, then a cheap nearest-M selection per sample.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +24,30 @@ LANE_TYPES: frozenset[int] = frozenset(
 )
 NO_SIGNAL: int = -1
 """Traffic-light state code of a chunk step with no signal information."""
+MAX_RESAMPLED_POINTS: int = 1_000_000
+"""Most resampled points a scenario's map may have (1000 km of polylines at 1 m spacing;
+a real WOMD map has 10-30 km). Bounds the memory of resampling (~100 MB at the limit)
+whatever a single map point says: a lane point a billion metres away would otherwise ask
+for a billion points."""
+
+
+class MapTooLongError(ValueError):
+    """Resampling the map would exceed its point budget (`MAX_RESAMPLED_POINTS`).
+
+    Attributes:
+        points: the points it would have made.
+        feature: index of the longest polyline.
+        length_m: that polyline's length, metres.
+    """
+
+    def __init__(self, points: int, feature: int, length_m: float) -> None:
+        super().__init__(
+            f"{points} resampled points; the longest polyline (feature {feature}) is "
+            f"{length_m:.6g} m long"
+        )
+        self.points = points
+        self.feature = feature
+        self.length_m = length_m
 
 
 @dataclass
@@ -49,9 +74,25 @@ class MapChunks:
         """Number of chunks C."""
         return int(self.types.shape[0])
 
+    @functools.cached_property
+    def xy_split(self) -> tuple[np.ndarray, np.ndarray]:
+        """((C, K), (C, K)) contiguous copies of the x and y coordinates (metres).
+
+        Distances to the chunks are taken once per agent; strided columns of `points_xy_m`
+        would make each such pass ~2x slower.
+        """
+        return (
+            np.ascontiguousarray(self.points_xy_m[..., 0]),
+            np.ascontiguousarray(self.points_xy_m[..., 1]),
+        )
+
 
 def resample_polylines(
-    points_xy_m: np.ndarray, point_offsets: np.ndarray, closed: np.ndarray, spacing_m: float
+    points_xy_m: np.ndarray,
+    point_offsets: np.ndarray,
+    closed: np.ndarray,
+    spacing_m: float,
+    max_points: int | None = MAX_RESAMPLED_POINTS,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Resample every polyline by arc length at `spacing_m`, end points kept.
 
@@ -60,10 +101,15 @@ def resample_polylines(
         point_offsets: (F + 1,) polyline f owns points[offsets[f]:offsets[f + 1]] (may be empty).
         closed: (F,) bool, True to close the polyline (polygon outline) before resampling.
         spacing_m: arc-length step, metres.
+        max_points: the most points Q may have, None for no limit.
 
     Returns:
         ((Q, 2) float64 resampled points, (F + 1,) int64 offsets into them). A polyline of
         length L gets ceil(L / spacing) + 1 points (1 for a single point, 0 when empty).
+
+    Raises:
+        MapTooLongError: Q would exceed `max_points`; raised before anything of that size is
+            allocated.
     """
     offsets = np.asarray(point_offsets, dtype=np.int64)
     counts = np.diff(offsets)
@@ -72,20 +118,24 @@ def resample_polylines(
     if num_features == 0 or counts.sum() == 0:
         return np.zeros((0, 2), np.float64), np.zeros(num_features + 1, np.int64)
     pts = np.asarray(points_xy_m, dtype=np.float64)
+    # x and y as contiguous vectors: every later pass (diff, hypot, interp) over a column of a
+    # (P, 2) or (P, 3) array would walk memory with a stride and cost ~2x more.
+    xs, ys = np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1])
     if closed.any():  # extended point list: each closed polyline gets its first point appended
         ext_counts = counts + closed
         ext_offsets = np.concatenate([[0], np.cumsum(ext_counts)])
-        feat_of_ext = np.repeat(np.arange(num_features), ext_counts)
-        local = np.arange(ext_offsets[-1]) - ext_offsets[feat_of_ext]
-        local = np.where(local >= counts[feat_of_ext], 0, local)  # the appended closing point
-        pts = pts[offsets[feat_of_ext] + local]
+        shut = np.flatnonzero(closed)
+        # np.insert puts each closing point before the next polyline's first point: the same
+        # list as gathering every point through an index, without an index per point.
+        xs = np.insert(xs, offsets[shut + 1], xs[offsets[shut]])
+        ys = np.insert(ys, offsets[shut + 1], ys[offsets[shut]])
     else:
         ext_counts, ext_offsets = counts, offsets
     # One global, strictly increasing abscissa for np.interp: arc length within a polyline,
     # and a gap of 1 between consecutive polylines (so no interpolation crosses them).
-    seg = np.empty(pts.shape[0])
+    seg = np.empty(xs.shape[0])
     seg[0] = 0.0
-    seg[1:] = np.hypot(np.diff(pts[:, 0]), np.diff(pts[:, 1]))
+    seg[1:] = np.hypot(np.diff(xs), np.diff(ys))
     nonempty = ext_counts > 0
     first = ext_offsets[:-1][nonempty]
     seg[first[1:]] = 1.0
@@ -94,14 +144,20 @@ def resample_polylines(
     length = np.zeros(num_features)
     start[nonempty] = abscissa[first]
     length[nonempty] = abscissa[ext_offsets[1:][nonempty] - 1] - start[nonempty]
-    num_out = np.where(nonempty, np.ceil(length / spacing_m - 1e-9).astype(np.int64) + 1, 0)
+    steps = np.ceil(length / spacing_m - 1e-9)
+    if max_points is not None:  # checked in float64, before an int64 cast could overflow
+        total = float(steps[nonempty].sum() + np.count_nonzero(nonempty))
+        if not total <= max_points:
+            longest = int(np.argmax(np.where(nonempty, length, -1.0)))
+            raise MapTooLongError(int(min(total, 2**62)), longest, float(length[longest]))
+    num_out = np.where(nonempty, steps.astype(np.int64) + 1, 0)
     out_offsets = np.concatenate([[0], np.cumsum(num_out)]).astype(np.int64)
     feat_of_out = np.repeat(np.arange(num_features), num_out)
     j = np.arange(out_offsets[-1]) - out_offsets[feat_of_out]
     query = np.minimum(j * spacing_m, length[feat_of_out]) + start[feat_of_out]
     out = np.empty((query.shape[0], 2))
-    out[:, 0] = np.interp(query, abscissa, pts[:, 0])
-    out[:, 1] = np.interp(query, abscissa, pts[:, 1])
+    out[:, 0] = np.interp(query, abscissa, xs)
+    out[:, 1] = np.interp(query, abscissa, ys)
     return out, out_offsets
 
 
@@ -211,11 +267,31 @@ def nearest_chunks(
     """
     if chunks.num_chunks == 0:
         return np.zeros(0, np.int64)
-    x, y = chunks.points_xy_m[..., 0], chunks.points_xy_m[..., 1]  # (C, K) each
-    d2 = np.full(x.shape, np.inf)
-    for cx, cy in np.asarray(centres_xy_m, dtype=np.float64):  # N = 2 centres: no 4-D temporaries
-        np.minimum(d2, (x - cx) ** 2 + (y - cy) ** 2, out=d2)
-    d2 = np.where(chunks.valid, d2, np.inf).min(axis=1)
+    d2 = np.full(chunks.num_chunks, np.inf)
+    for centre in np.asarray(centres_xy_m, dtype=np.float64):
+        np.minimum(d2, chunk_distance2(chunks, centre), out=d2)
+    return nearest_from_distance2(d2, max_chunks, radius_m)
+
+
+def chunk_distance2(chunks: MapChunks, centre_xy_m: np.ndarray) -> np.ndarray:
+    """(C,) squared distance (m^2) from a world point to each chunk's nearest valid point.
+
+    The sample builder computes it once per agent and scenario, not once per sample: in sdc
+    mode every sample shares the ego. inf for a chunk without a valid point. (Measuring only
+    the chunks whose bounding box comes within the map radius was tried: in a WOMD scene
+    most chunks do, and the gathers cost more than they save.)
+    """
+    x, y = chunks.xy_split
+    cx, cy = np.asarray(centre_xy_m, dtype=np.float64)
+    d2 = (x - cx) ** 2 + (y - cy) ** 2  # (C, K)
+    return np.where(chunks.valid, d2, np.inf).min(axis=1)
+
+
+def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> np.ndarray:
+    """(M',) indices of the chunks with d2 (m^2) within radius_m, nearest first, M' <= M.
+
+    Ties at the ranking resolution go to the lower chunk index.
+    """
     inside = np.flatnonzero(d2 <= radius_m * radius_m)
     order = np.lexsort((inside, quantise_distance(np.sqrt(d2[inside]))))
     return inside[order[:max_chunks]].astype(np.int64)

@@ -16,16 +16,25 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from preprocess.config import PreprocessConfig
 from preprocess.build.frames import points_to_local, wrap_angle
-from preprocess.build.polylines import NO_SIGNAL, MapChunks, build_map_chunks, nearest_chunks
+from preprocess.build.polylines import (
+    MAX_RESAMPLED_POINTS,
+    NO_SIGNAL,
+    MapChunks,
+    MapTooLongError,
+    build_map_chunks,
+    chunk_distance2,
+    nearest_from_distance2,
+)
+from preprocess.build.select import NeighbourScene, PairSelection, Skip, select_pairs
+from preprocess.config import PreprocessConfig
+from preprocess.womd.checks import MAX_ABS_VALUE, find_bad_map_point, find_bad_state
 from preprocess.womd.scenario import (
     WOMD_CURRENT_INDEX,
     WOMD_NUM_PAST_STEPS,
     WOMD_NUM_STEPS,
     Scenario,
 )
-from preprocess.build.select import PairSelection, Skip, select_neighbours, select_pairs
 
 AGENT_FEATURES: tuple[str, ...] = (
     "x_m",
@@ -104,7 +113,9 @@ def check_scenario(scenario: Scenario) -> None:
 
     Raises:
         BadScenarioError: wrong step count or current index, NaN/inf in a valid track state or
-            a map point.
+            a map point, or a value there beyond +-MAX_ABS_VALUE (docs/preprocess.md, "Bad
+            values"; the decoders reject all of these already, this guards scenarios built
+            in code).
     """
     tracks = scenario.tracks
     if tracks.xyz_m.shape[1] != WOMD_NUM_STEPS or scenario.current_time_index != WOMD_CURRENT_INDEX:
@@ -132,6 +143,20 @@ def check_scenario(scenario: Scenario) -> None:
         raise BadScenarioError(
             f"NaN coordinates: map feature id {int(scenario.map.ids[f])} point {p} is not finite"
         )
+    bad_state = find_bad_state(tracks)
+    if bad_state is not None:
+        a, t, name, value = bad_state
+        raise BadScenarioError(
+            f"absurd value: {name} = {value:.6g} of track id {int(tracks.ids[a])} (index {a}) "
+            f"step {t} is beyond +-{MAX_ABS_VALUE:.0e}"
+        )
+    bad_point = find_bad_map_point(scenario.map)
+    if bad_point is not None:
+        f, p, value = bad_point
+        raise BadScenarioError(
+            f"absurd coordinate: map feature id {int(scenario.map.ids[f])} point {p} is at "
+            f"{value:.6g} m, beyond +-{MAX_ABS_VALUE:.0e} m"
+        )
 
 
 def build_samples(scenario: Scenario, config: PreprocessConfig) -> tuple[SampleArrays, list[Skip]]:
@@ -153,40 +178,60 @@ def build_samples(scenario: Scenario, config: PreprocessConfig) -> tuple[SampleA
         return empty_samples(scenario, config), skips
     cur = scenario.current_time_index
     past_steps = np.arange(cur - WOMD_NUM_PAST_STEPS + 1, cur + 1)
-    chunks = build_map_chunks(
-        scenario.map,
-        scenario.traffic_lights,
-        past_steps,
-        config.chunk_points,
-        config.chunk_spacing_m,
-    )
-    flags = _agent_flags(scenario)
-    per_sample = [_one_sample(scenario, pair, chunks, flags, config) for pair in pairs]
-    stacked = {k: np.stack([s[k] for s in per_sample]) for k in per_sample[0]}
-    return SampleArrays(scenario_id=scenario.scenario_id, **stacked), skips
+    try:
+        chunks = build_map_chunks(
+            scenario.map,
+            scenario.traffic_lights,
+            past_steps,
+            config.chunk_points,
+            config.chunk_spacing_m,
+        )
+    except MapTooLongError as exc:
+        feature_id = int(scenario.map.ids[exc.feature])
+        raise BadScenarioError(
+            f"map too long: resampled at {config.chunk_spacing_m} m it would have {exc.points} "
+            f"points, more than {MAX_RESAMPLED_POINTS}; the longest is map feature id "
+            f"{feature_id} (feature {exc.feature}), {exc.length_m:.6g} m long (a point far from "
+            "the others?)"
+        ) from exc
+    scene = _SceneCache(scenario, chunks, config)
+    out = padded_samples(scenario, config, len(pairs))
+    for i, pair in enumerate(pairs):
+        _fill_sample(out, i, scene, pair, config)
+    return out, skips
 
 
 def empty_samples(scenario: Scenario, config: PreprocessConfig) -> SampleArrays:
     """Return a `SampleArrays` with N = 0 and the configured shapes."""
+    return padded_samples(scenario, config, 0)
+
+
+def padded_samples(scenario: Scenario, config: PreprocessConfig, num: int) -> SampleArrays:
+    """`num` samples of padding only (the fill values of every array), to be filled in.
+
+    Filled in place, sample by sample: no per-sample arrays to stack afterwards.
+    """
     a, m, k = config.max_agents, config.max_map_chunks, config.chunk_points
     t, p = WOMD_NUM_STEPS, WOMD_NUM_PAST_STEPS
-    z = np.zeros
+    z, full = np.zeros, np.full
     return SampleArrays(
         scenario_id=scenario.scenario_id,
-        agent_track_ids=z((0, a), np.int64),
-        agent_track_index=z((0, a), np.int32),
-        agent_types=z((0, a), np.int8),
-        agent_flags=z((0, a), np.uint8),
-        agent_states=z((0, a, t, NUM_AGENT_FEATURES), np.float32),
-        agent_valid=z((0, a, t), np.uint8),
-        map_points=z((0, m, k, 2), np.float32),
-        map_valid=z((0, m, k), np.uint8),
-        map_types=z((0, m), np.int8),
-        map_feature_ids=z((0, m), np.int64),
-        map_tl_state=z((0, m, p), np.int8),
-        frame_origin_xy_m=z((0, 2), np.float64),
-        frame_yaw_rad=z((0,), np.float64),
-        timestamps_s=z((0, t), np.float32),
+        agent_track_ids=full((num, a), -1, np.int64),
+        agent_track_index=full((num, a), -1, np.int32),
+        agent_types=z((num, a), np.int8),
+        agent_flags=z((num, a), np.uint8),
+        agent_states=z((num, a, t, NUM_AGENT_FEATURES), np.float32),
+        agent_valid=z((num, a, t), np.uint8),
+        map_points=z((num, m, k, 2), np.float32),
+        map_valid=z((num, m, k), np.uint8),
+        map_types=full((num, m), -1, np.int8),
+        map_feature_ids=full((num, m), -1, np.int64),
+        map_tl_state=full((num, m, p), NO_SIGNAL, np.int8),
+        frame_origin_xy_m=z((num, 2), np.float64),
+        frame_yaw_rad=z((num,), np.float64),
+        timestamps_s=np.broadcast_to(
+            np.asarray(scenario.timestamps_s, np.float32), (num, t)
+        ).copy(),
     )
 
 
@@ -204,81 +249,98 @@ def _agent_flags(scenario: Scenario) -> np.ndarray:
     return flags
 
 
-def _one_sample(
-    scenario: Scenario,
-    pair: PairSelection,
-    chunks: MapChunks,
-    flags: np.ndarray,
-    config: PreprocessConfig,
-) -> dict[str, np.ndarray]:
+class _SceneCache:
+    """Per-scenario quantities shared by its samples, computed once (or on first use).
+
+    The distances of the agents and of the map chunks to an agent of a pair depend on that
+    agent only, so in sdc mode (the sdc is the ego of every sample) they are computed once
+    per scenario instead of once per sample; the track columns are split into contiguous
+    (A, T) arrays once, so that each sample gathers its rows without strided copies. Same
+    arithmetic as `select_neighbours`, `nearest_chunks` and `frames.points_to_local`, hence
+    the same bits.
+    """
+
+    def __init__(self, scenario: Scenario, chunks: MapChunks, config: PreprocessConfig) -> None:
+        tracks = scenario.tracks
+        self.scenario = scenario
+        self.chunks = chunks
+        self.neighbours = NeighbourScene.of(scenario, config)
+        self.flags = _agent_flags(scenario)
+        self.x_m = np.ascontiguousarray(tracks.xyz_m[..., 0])  # (A, T) float64
+        self.y_m = np.ascontiguousarray(tracks.xyz_m[..., 1])
+        self.heading_rad = tracks.heading_rad.astype(np.float64)
+        self.vx_mps = tracks.velocity_mps[..., 0].astype(np.float64)
+        self.vy_mps = tracks.velocity_mps[..., 1].astype(np.float64)
+        self.length_m = np.ascontiguousarray(tracks.size_m[..., 0])  # float32
+        self.width_m = np.ascontiguousarray(tracks.size_m[..., 1])
+        self.invalid = ~tracks.valid
+        self._chunk_d2: dict[int, np.ndarray] = {}
+
+    def chunk_distance2(self, track: int) -> np.ndarray:
+        """(C,) squared distance (m^2) of each map chunk to agent `track` at the current step."""
+        if track not in self._chunk_d2:
+            centre = self.neighbours.xy_m[track].astype(np.float64)
+            self._chunk_d2[track] = chunk_distance2(self.chunks, centre)
+        return self._chunk_d2[track]
+
+
+def _fill_sample(
+    out: SampleArrays, i: int, scene: _SceneCache, pair: PairSelection, config: PreprocessConfig
+) -> None:
+    """Write sample `i` of `out` (padding already in place): the pair, neighbours and map."""
+    scenario = scene.scenario
     tracks = scenario.tracks
     cur = scenario.current_time_index
-    neighbours = select_neighbours(scenario, pair, config)
+    near = scene.neighbours
+    distances = (near.distance_m(pair.predicted_index), near.distance_m(pair.ego_index))
+    neighbours = near.rank(pair, np.minimum(*distances), config.max_neighbours)
     rows = np.concatenate([[pair.predicted_index, pair.ego_index], neighbours]).astype(np.int64)
     n_rows = rows.shape[0]
     origin = tracks.xyz_m[pair.predicted_index, cur, :2].astype(np.float64)
     yaw = float(tracks.heading_rad[pair.predicted_index, cur])
+    out.frame_origin_xy_m[i] = origin
+    out.frame_yaw_rad[i] = yaw
 
-    valid = tracks.valid[rows]  # (n, T)
-    a = config.max_agents
-    agent_states = np.zeros((a, WOMD_NUM_STEPS, NUM_AGENT_FEATURES), np.float32)
-    # Written feature by feature into the float32 output (positions computed in float64):
-    # the same maths as frames.points_to_local / vectors_to_local, without temporaries.
+    # Feature-major scratch (F, n, T): every write below is contiguous; one transposing copy
+    # puts it in place. Positions are computed in float64, as frames.points_to_local does.
     c, s = np.cos(yaw), np.sin(yaw)
-    out = agent_states[:n_rows]
-    dx = tracks.xyz_m[rows, :, 0] - origin[0]
-    dy = tracks.xyz_m[rows, :, 1] - origin[1]
-    out[..., 0] = c * dx + s * dy
-    out[..., 1] = c * dy - s * dx
-    out[..., 2] = wrap_angle(tracks.heading_rad[rows].astype(np.float64) - yaw)
-    vel = tracks.velocity_mps[rows].astype(np.float64)
-    out[..., 3] = c * vel[..., 0] + s * vel[..., 1]
-    out[..., 4] = c * vel[..., 1] - s * vel[..., 0]
-    out[..., 5:7] = tracks.size_m[rows, :, :2]
-    np.copyto(out, 0.0, where=~valid[..., None])
+    feats = np.empty((NUM_AGENT_FEATURES, n_rows, WOMD_NUM_STEPS), np.float32)
+    dx = scene.x_m[rows]
+    dx -= origin[0]
+    dy = scene.y_m[rows]
+    dy -= origin[1]
+    feats[0] = c * dx + s * dy
+    feats[1] = c * dy - s * dx
+    heading = scene.heading_rad[rows]
+    heading -= yaw
+    feats[2] = wrap_angle(heading)
+    vx, vy = scene.vx_mps[rows], scene.vy_mps[rows]
+    feats[3] = c * vx + s * vy
+    feats[4] = c * vy - s * vx
+    feats[5] = scene.length_m[rows]
+    feats[6] = scene.width_m[rows]
+    invalid = scene.invalid[rows]
+    np.copyto(feats, 0.0, where=invalid)
+    out.agent_states[i, :n_rows] = feats.transpose(1, 2, 0)
+    out.agent_valid[i, :n_rows] = ~invalid
+    out.agent_track_ids[i, :n_rows] = tracks.ids[rows]
+    out.agent_track_index[i, :n_rows] = rows
+    out.agent_types[i, :n_rows] = tracks.types[rows]
+    out.agent_flags[i, :n_rows] = scene.flags[rows]
 
-    agent_valid = np.zeros((a, WOMD_NUM_STEPS), np.uint8)
-    agent_valid[:n_rows] = valid
-    track_ids = np.full(a, -1, np.int64)
-    track_ids[:n_rows] = tracks.ids[rows]
-    track_index = np.full(a, -1, np.int32)
-    track_index[:n_rows] = rows
-    types = np.zeros(a, np.int8)
-    types[:n_rows] = tracks.types[rows]
-    agent_flags = np.zeros(a, np.uint8)
-    agent_flags[:n_rows] = flags[rows]
-
-    m, k = config.max_map_chunks, config.chunk_points
-    centres = tracks.xyz_m[[pair.predicted_index, pair.ego_index], cur, :2].astype(np.float64)
-    sel = nearest_chunks(chunks, centres, m, config.map_radius_m)
+    chunks = scene.chunks
+    if chunks.num_chunks == 0:
+        return
+    d2 = np.minimum(
+        scene.chunk_distance2(pair.predicted_index), scene.chunk_distance2(pair.ego_index)
+    )
+    sel = nearest_from_distance2(d2, config.max_map_chunks, config.map_radius_m)
     n_chunks = sel.shape[0]
-    map_points = np.zeros((m, k, 2), np.float32)
-    map_valid = np.zeros((m, k), np.uint8)
-    map_types = np.full(m, -1, np.int8)
-    map_ids = np.full(m, -1, np.int64)
-    map_tl = np.full((m, WOMD_NUM_PAST_STEPS), NO_SIGNAL, np.int8)
     if n_chunks:
         ch_valid = chunks.valid[sel]
         local = points_to_local(chunks.points_xy_m[sel], origin, yaw)
-        map_points[:n_chunks] = np.where(ch_valid[..., None], local, 0.0)
-        map_valid[:n_chunks] = ch_valid
-        map_types[:n_chunks] = chunks.types[sel]
-        map_ids[:n_chunks] = chunks.feature_ids[sel]
-        map_tl[:n_chunks] = chunks.tl_states[sel]
-
-    return {
-        "agent_track_ids": track_ids,
-        "agent_track_index": track_index,
-        "agent_types": types,
-        "agent_flags": agent_flags,
-        "agent_states": agent_states,
-        "agent_valid": agent_valid,
-        "map_points": map_points,
-        "map_valid": map_valid,
-        "map_types": map_types,
-        "map_feature_ids": map_ids,
-        "map_tl_state": map_tl,
-        "frame_origin_xy_m": origin,
-        "frame_yaw_rad": np.asarray(yaw, np.float64),
-        "timestamps_s": np.asarray(scenario.timestamps_s, np.float32),
-    }
+        out.map_points[i, :n_chunks] = np.where(ch_valid[..., None], local, 0.0)
+        out.map_valid[i, :n_chunks] = ch_valid
+        out.map_types[i, :n_chunks] = chunks.types[sel]
+        out.map_feature_ids[i, :n_chunks] = chunks.feature_ids[sel]
+        out.map_tl_state[i, :n_chunks] = chunks.tl_states[sel]

@@ -9,12 +9,12 @@ reason, never dropped silently.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from preprocess.config import PairMode, PreprocessConfig
 from preprocess.build.polylines import quantise_distance
+from preprocess.config import PairMode, PreprocessConfig
 from preprocess.womd.scenario import Scenario
 
 
@@ -128,17 +128,50 @@ def select_neighbours(
     Returns:
         (N,) int64 indices into `scenario.tracks`, N <= config.max_neighbours.
     """
-    tracks = scenario.tracks
-    cur = scenario.current_time_index
-    xy = tracks.xyz_m[:, cur, :2]
-    centres = xy[[pair.predicted_index, pair.ego_index]]
-    dist_m = np.min(np.linalg.norm(xy[:, None, :] - centres[None, :, :], axis=-1), axis=1)
-    speed_mps = np.linalg.norm(tracks.velocity_mps[:, cur].astype(np.float64), axis=-1)
-    moving = speed_mps >= config.static_speed_mps
-    radius_m = np.where(moving, config.moving_radius_m, config.static_radius_m)
-    keep = tracks.valid[:, cur] & np.isfinite(dist_m) & (dist_m <= radius_m)
-    keep[[pair.predicted_index, pair.ego_index]] = False
-    candidates = np.flatnonzero(keep)
-    # Ranked at 10 cm resolution, ties by track order (see polylines.ORDER_RESOLUTION_M).
-    order = np.lexsort((candidates, quantise_distance(dist_m[candidates])))
-    return candidates[order[: config.max_neighbours]].astype(np.int64)
+    scene = NeighbourScene.of(scenario, config)
+    distances = (scene.distance_m(pair.predicted_index), scene.distance_m(pair.ego_index))
+    return scene.rank(pair, np.minimum(*distances), config.max_neighbours)
+
+
+@dataclass
+class NeighbourScene:
+    """What the neighbour rule needs of a scenario at the current step, computed once.
+
+    The sample builder keeps one per scenario, so the agents' distances to a track (the ego
+    of every sdc-mode sample) are computed once, not once per sample.
+
+    Attributes:
+        xy_m: (A, 2) float64 world positions at the current step.
+        radius_m: (A,) the keep radius of each agent (moving or static).
+        valid: (A,) bool, valid at the current step.
+    """
+
+    xy_m: np.ndarray
+    radius_m: np.ndarray
+    valid: np.ndarray
+    _distances: dict[int, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, scenario: Scenario, config: PreprocessConfig) -> NeighbourScene:
+        """Build it from a scenario's current step and the radii of `config`."""
+        tracks = scenario.tracks
+        cur = scenario.current_time_index
+        speed_mps = np.linalg.norm(tracks.velocity_mps[:, cur].astype(np.float64), axis=-1)
+        moving = speed_mps >= config.static_speed_mps
+        radius_m = np.where(moving, config.moving_radius_m, config.static_radius_m)
+        return cls(tracks.xyz_m[:, cur, :2], radius_m, tracks.valid[:, cur])
+
+    def distance_m(self, track: int) -> np.ndarray:
+        """Return the (A,) distances of every agent to agent `track` at the current step (m)."""
+        if track not in self._distances:
+            self._distances[track] = np.linalg.norm(self.xy_m - self.xy_m[track], axis=-1)
+        return self._distances[track]
+
+    def rank(self, pair: PairSelection, dist_m: np.ndarray, max_neighbours: int) -> np.ndarray:
+        """(N,) kept neighbours of `pair` given their (A,) distances to the nearer of the pair."""
+        keep = self.valid & np.isfinite(dist_m) & (dist_m <= self.radius_m)
+        keep[[pair.predicted_index, pair.ego_index]] = False
+        candidates = np.flatnonzero(keep)
+        # Ranked at 10 cm resolution, ties by track order (see polylines.ORDER_RESOLUTION_M).
+        order = np.lexsort((candidates, quantise_distance(dist_m[candidates])))
+        return candidates[order[:max_neighbours]].astype(np.int64)
