@@ -27,6 +27,14 @@ from preprocess.shards.schema import (
 )
 from rapio.atomic import temp_path_for
 
+STATISTICS_COLUMNS: tuple[str, ...] = (
+    "scenario_id",
+    "source_format",
+    "record_index",
+    "frame_yaw_rad",
+)
+"""Columns whose Parquet pages carry min/max statistics."""
+
 
 class ShardWriter:
     """Write one shard: `add` samples scenario by scenario, then `commit` or `abort`.
@@ -59,6 +67,10 @@ class ShardWriter:
             compression="zstd",
             compression_level=config.compression_level,
             use_dictionary=["scenario_id", "source_format"],
+            # Min/max statistics only for the scalar columns: over the tensor columns they
+            # cost about half of the write time and no reader uses them (a row group's min
+            # and max of all agent states filter nothing).
+            write_statistics=list(STATISTICS_COLUMNS),
             use_byte_stream_split=byte_stream_split_columns()
             if config.byte_stream_split
             else False,
