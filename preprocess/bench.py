@@ -1,12 +1,15 @@
-"""`rap bench preprocess`: end-to-end time per scenario per core vs a plain protobuf parse.
+"""`rap bench preprocess`: time per scenario on one core against a plain protobuf parse.
 
-End-to-end preprocessing and a plain protobuf parse of the same records are measured in the
-same run, with the bytes written per sample.
+End-to-end preprocessing (`process_file`: read, CRC check, decode with every check, select,
+build, write, rename, manifest part) and a plain protobuf parse of the same records are
+measured in the same run, with the bytes written per sample. Their ratio is the goal of
+docs/preprocess.md ("Where the time goes"): at most 5x.
 
-Both figures run in this process (one core). The records are read once into memory for the
-parse baseline; the end-to-end figure is `process_file` on the file itself (read, CRC check,
-decode, select, build, write, rename, manifest part), best of `repeats` runs. The breakdown
-(decode / build / write) comes from the per-file timings the pipeline records anyway.
+Every figure is the CPU time of this process (`time.process_time`), best of `repeats` runs:
+the machines this runs on are shared, and CPU time is disturbed less by other processes than
+wall time (the 1-2 ms of fsync and rename per file are I/O waits, not counted). The stages
+(read + CRC, decode, build, write) are timed separately with the same library calls the
+pipeline makes, so they add up to about the end-to-end figure.
 """
 
 from __future__ import annotations
@@ -16,9 +19,10 @@ import shutil
 import statistics
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pyarrow.parquet as pq
 
@@ -41,7 +45,7 @@ def default_inputs() -> list[Path]:
 
 @dataclass
 class FileBench:
-    """Figures for one input file (times in ms per scenario, best of the repeats)."""
+    """Figures for one input file (CPU ms per scenario, best of the repeats)."""
 
     path: str
     format: str
@@ -59,11 +63,28 @@ class FileBench:
     size_samples: int = 0
     """Samples of the unreplicated file, the one the sizes are measured on."""
     end_to_end_runs_ms: list[float] = field(default_factory=list)
+    read_ms: float = 0.0
+    """Reading the file and checking both CRCs of every record."""
+    pairs: str = ""
 
     @property
     def ratio(self) -> float:
         """End-to-end time over parse-only time."""
         return self.end_to_end_ms / self.parse_ms if self.parse_ms else float("nan")
+
+
+_T = TypeVar("_T")
+
+
+def _best_cpu_s(fn: Callable[[], _T], repeats: int) -> tuple[float, list[float], _T]:
+    """(best CPU seconds, every run's CPU seconds, the last result) of `repeats` calls."""
+    runs: list[float] = []
+    result: Any = None
+    for _ in range(max(repeats, 1)):
+        start = time.process_time()
+        result = fn()
+        runs.append(time.process_time() - start)
+    return min(runs), runs, result
 
 
 def _data_bytes(path: Path) -> int:
@@ -76,35 +97,51 @@ def _data_bytes(path: Path) -> int:
 
 
 def bench_file(path: Path, config: PreprocessConfig, repeats: int, work: Path) -> FileBench:
-    """Measure one file: parse-only baseline, end to end, and the bytes written."""
-    from preprocess.womd.reader import detect_format, parse_only
+    """Measure one file: parse-only baseline, each stage, end to end (CPU time, best of runs)."""
+    from preprocess.build.samples import build_samples
+    from preprocess.shards.writer import ShardWriter
+    from preprocess.womd.reader import decode_record, detect_format, parse_only
     from preprocess.womd.tfrecord import iter_records
 
     fmt = detect_format(path)
-    payloads = [r.data for r in iter_records(path)]
-    parse_runs = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    records = list(iter_records(path))
+    n = max(len(records), 1)
+    payloads = [r.data for r in records]
+
+    def parse() -> None:
         for data in payloads:
             parse_only(data, fmt)
-        parse_runs.append((time.perf_counter() - t0) / max(len(payloads), 1))
-    runs: list[tuple[float, Any]] = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+
+    parse_s, _, _ = _best_cpu_s(parse, repeats)
+    read_s, _, _ = _best_cpu_s(lambda: list(iter_records(path)), repeats)
+    decode_s, _, scenarios = _best_cpu_s(
+        lambda: [decode_record(r.data, fmt, path, r.index, r.offset) for r in records], repeats
+    )
+    build_s, _, built = _best_cpu_s(
+        lambda: [build_samples(s, config)[0] for s in scenarios], repeats
+    )
+
+    def write() -> None:
+        with ShardWriter(work / "stage.parquet", config, fmt.value, {"input": str(path)}) as w:
+            for index, samples in enumerate(built):
+                w.add(samples, index)
+            w.commit({})
+
+    write_s, _, _ = _best_cpu_s(write, repeats)
+
+    def end_to_end() -> Any:
         report = process_file(path, work, config, fmt=None, overwrite=True)
-        runs.append(((time.perf_counter() - t0) / max(report.records, 1), report))
         if report.status != "written":
             raise RuntimeError(f"{path}: benchmark run failed: {report.errors}")
-    best_s, best = min(runs, key=lambda r: r[0])
-    n = max(best.records, 1)
-    decode = best.timings_s.get("decode", 0.0) / n
-    build = best.timings_s.get("build", 0.0) / n
+        return report
+
+    e2e_s, e2e_runs, report = _best_cpu_s(end_to_end, repeats)
     return FileBench(
-        path=str(path), format=fmt.value, records=best.records, samples=best.samples,
-        parse_ms=1e3 * min(parse_runs), end_to_end_ms=1e3 * best_s, decode_ms=1e3 * decode,
-        build_ms=1e3 * build, write_ms=1e3 * max(best_s - decode - build, 0.0),
+        path=str(path), format=fmt.value, records=report.records, samples=report.samples,
+        parse_ms=1e3 * parse_s / n, end_to_end_ms=1e3 * e2e_s / n, decode_ms=1e3 * decode_s / n,
+        build_ms=1e3 * build_s / n, write_ms=1e3 * write_s / n, read_ms=1e3 * read_s / n,
         shard_bytes=0, data_bytes=0, data_bytes_no_bss=0,
-        end_to_end_runs_ms=[1e3 * r[0] for r in runs],
+        end_to_end_runs_ms=[1e3 * r / n for r in e2e_runs], pairs=config.pairs.value,
     )  # fmt: skip
 
 
@@ -177,42 +214,89 @@ def run_bench(
         shutil.rmtree(work, ignore_errors=True)
 
 
+@dataclass(frozen=True)
+class BenchTotals:
+    """Figures over all benchmarked files, weighted by their records (ms per scenario)."""
+
+    scenarios: int
+    parse_ms: float
+    end_to_end_ms: float
+
+    @property
+    def ratio(self) -> float:
+        """End-to-end over parse-only: the figure of the <= 5x goal."""
+        return self.end_to_end_ms / self.parse_ms if self.parse_ms else float("nan")
+
+
+def bench_totals(results: Sequence[FileBench]) -> BenchTotals:
+    """Record-weighted parse-only and end-to-end times over the files."""
+    recs = sum(r.records for r in results)
+    parse = sum(r.parse_ms * r.records for r in results) / max(recs, 1)
+    e2e = sum(r.end_to_end_ms * r.records for r in results) / max(recs, 1)
+    return BenchTotals(recs, parse, e2e)
+
+
 def render_bench(results: list[FileBench], console: Any = None) -> None:
-    """Print per-file figures, the totals and the ratios against the goals (DESIGN.md section 6)."""
+    """Print per-file figures, the breakdown, the totals and the ratio against the goals.
+
+    Fits an 80-column terminal: one table of times, one of sizes, then the summary lines.
+    """
+    from rich import box
     from rich.console import Console
     from rich.table import Table
 
     console = console or Console()
-    table = Table(title="rap bench preprocess (ms per scenario, one core, best of runs)")
-    cols = ("file", "fmt", "rec", "samples", "parse", "end-to-end", "ratio", "decode", "build",
-            "write", "KB/sample", "KB/sample data", "BSS saves")  # fmt: skip
+    pairs = results[0].pairs if results else ""
+    table = Table(
+        title=f"CPU ms per scenario, one core, best of runs (--pairs {pairs})", box=box.SIMPLE
+    )
+    cols = ("file", "rec", "parse", "e2e", "ratio", "read", "decode", "build", "write")
     for c in cols:
-        table.add_column(c, justify="left" if c in ("file", "fmt") else "right", overflow="fold")
+        table.add_column(
+            c, justify="left" if c == "file" else "right", no_wrap=True, min_width=len(c)
+        )
+    for r in results:
+        table.add_row(
+            _short(r.path), str(r.records), f"{r.parse_ms:.2f}",
+            f"{r.end_to_end_ms:.2f}", f"{r.ratio:.1f}x", f"{r.read_ms:.2f}", f"{r.decode_ms:.2f}",
+            f"{r.build_ms:.2f}", f"{r.write_ms:.2f}",
+        )  # fmt: skip
+    console.print(table)
+    sizes = Table(title="bytes per sample (distinct records)", box=box.SIMPLE)
+    for c in ("file", "samples", "KB/sample", "KB row groups", "BSS saves"):
+        sizes.add_column(
+            c, justify="left" if c == "file" else "right", no_wrap=True, min_width=len(c)
+        )
     for r in results:
         n = r.size_samples
-        per = f"{r.shard_bytes / n / 1e3:.1f}" if n else "-"
-        per_data = f"{r.data_bytes / n / 1e3:.1f}" if n else "-"
         saves = (
             f"{100 * (1 - r.data_bytes / r.data_bytes_no_bss):.1f}%" if r.data_bytes_no_bss else "-"
         )
-        table.add_row(
-            Path(r.path).name, r.format, str(r.records), str(r.samples), f"{r.parse_ms:.2f}",
-            f"{r.end_to_end_ms:.2f}", f"{r.ratio:.1f}x", f"{r.decode_ms:.2f}", f"{r.build_ms:.2f}",
-            f"{r.write_ms:.2f}", per, per_data, saves,
+        sizes.add_row(
+            _short(r.path), str(n), f"{r.shard_bytes / n / 1e3:.1f}" if n else "-",
+            f"{r.data_bytes / n / 1e3:.1f}" if n else "-", saves,
         )  # fmt: skip
-    console.print(table)
-    recs = sum(r.records for r in results)
-    parse = sum(r.parse_ms * r.records for r in results) / max(recs, 1)
-    e2e = sum(r.end_to_end_ms * r.records for r in results) / max(recs, 1)
+    console.print(sizes)
+    totals = bench_totals(results)
     samples = sum(r.size_samples for r in results)
     data = sum(r.data_bytes for r in results if r.size_samples)
     shard = sum(r.shard_bytes for r in results if r.size_samples)
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     console.print(
-        f"all files: {recs} scenarios timed; parse-only {parse:.2f} ms/scenario, "
-        f"end-to-end {e2e:.2f} ms/scenario, ratio {e2e / parse if parse else float('nan'):.1f}x "
-        f"(goals: <= 15 ms, <= 5x); sizes over {samples} distinct samples: "
-        f"{shard / max(samples, 1) / 1e3:.1f} KB/sample on disk, "
-        f"{data / max(samples, 1) / 1e3:.1f} KB/sample in row groups (goal <= 100 KB)"
+        f"--pairs {pairs}, all files: {totals.scenarios} scenarios timed; parse-only "
+        f"{totals.parse_ms:.2f} ms/scenario, end-to-end {totals.end_to_end_ms:.2f} ms/scenario, "
+        f"ratio {totals.ratio:.1f}x (goals: <= 15 ms, <= 5x); load average {load} on "
+        f"{os.cpu_count()} CPUs"
+    )
+    console.print(
+        f"sizes over {samples} distinct samples: {shard / max(samples, 1) / 1e3:.1f} KB/sample "
+        f"on disk, {data / max(samples, 1) / 1e3:.1f} KB/sample in row groups (goal <= 100 KB)"
     )
     spread = [statistics.median(r.end_to_end_runs_ms) for r in results]
     console.print(f"median end-to-end per file (ms/scenario): {[round(s, 2) for s in spread]}")
+
+
+def _short(path: str) -> str:
+    name = Path(path).name.removesuffix(".tfrecord")
+    name = name.replace("synthetic_", "syn_").replace("interactive", "inter")
+    return name.replace("scenario", "scen").replace("tf_example", "tfex")[:16]
