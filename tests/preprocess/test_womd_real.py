@@ -208,3 +208,28 @@ def test_tf_example_values_match_tensorflow(womd_samples: Path) -> None:
         s.map.points_m.astype(np.float32), floats("roadgraph_samples/xyz").reshape(-1, 3)
     )
     assert s.scenario_id == feature["scenario/id"].bytes_list.value[0].decode()
+
+
+# --- Golden output on the real records ------------------------------------------------------
+
+REAL_DIGESTS = {
+    ("interactive", "scenario_interactive.tfrecord"): (1, "06c4eeb26e66c24a"),
+    ("interactive", "scenario_regular.tfrecord"): (0, "f73a708af798dd4b"),
+    ("interactive", "tf_example_interactive.tfrecord"): (1, "9c156832dc83a69c"),
+    ("sdc", "scenario_interactive.tfrecord"): (4, "e6e6dc962f62febe"),
+    ("sdc", "scenario_regular.tfrecord"): (3, "14c837cdcc437daa"),
+    ("sdc", "tf_example_interactive.tfrecord"): (8, "ef209d587091e664"),
+}
+"""(samples, digest of the shard's arrays) per pair mode and file, as the code before the
+speed work of issue 6 (262ef05) wrote them: the optimised pipeline must match bit for bit.
+These are our own output, not an outside answer; regenerate as tests/preprocess/shard_digest.py
+says, and only for a change meant to alter the output."""
+
+
+def test_real_record_shards_are_bit_identical_to_the_pinned_output(
+    womd_samples: Path, tmp_path: Path
+) -> None:
+    from tests.preprocess.shard_digest import shard_digests
+
+    files = [womd_samples / f"{name}.tfrecord" for name in sorted(FILES)]
+    assert shard_digests(files, tmp_path) == REAL_DIGESTS
