@@ -123,39 +123,24 @@ def check_scenario(scenario: Scenario) -> None:
             f"expected {WOMD_NUM_STEPS} steps with current index {WOMD_CURRENT_INDEX}, got "
             f"{tracks.xyz_m.shape[1]} steps, current index {scenario.current_time_index}"
         )
-    # One sum per state: a NaN or inf anywhere in it makes the sum non-finite (cheap, one pass).
-    total = tracks.xyz_m[..., 0] + tracks.xyz_m[..., 1] + tracks.heading_rad
-    total = total + tracks.velocity_mps[..., 0] + tracks.velocity_mps[..., 1]
-    total = total + tracks.size_m[..., 0] + tracks.size_m[..., 1]
-    with np.errstate(invalid="ignore", over="ignore"):
-        bad = tracks.valid & ~np.isfinite(total)
-    if bad.any():
-        a, t = np.argwhere(bad)[0]
-        raise BadScenarioError(
-            f"NaN coordinates: track id {int(tracks.ids[a])} (index {int(a)}) step {int(t)} "
-            f"is marked valid but not finite ({int(bad.sum())} such states)"
-        )
-    pts = scenario.map.points_m
-    if not np.isfinite(pts[:, 0] + pts[:, 1]).all():
-        map_bad = ~np.isfinite(pts[:, 0] + pts[:, 1])
-        p = int(np.argmax(map_bad))
-        f = int(np.searchsorted(scenario.map.point_offsets, p, side="right") - 1)
-        raise BadScenarioError(
-            f"NaN coordinates: map feature id {int(scenario.map.ids[f])} point {p} is not finite"
-        )
+    # Two reductions per array when all is well (the decoders checked the same already).
     bad_state = find_bad_state(tracks)
     if bad_state is not None:
         a, t, name, value = bad_state
+        where = f"track id {int(tracks.ids[a])} (index {a}) step {t}"
+        if not np.isfinite(value):
+            raise BadScenarioError(f"NaN coordinates: {where} is marked valid but not finite")
         raise BadScenarioError(
-            f"absurd value: {name} = {value:.6g} of track id {int(tracks.ids[a])} (index {a}) "
-            f"step {t} is beyond +-{MAX_ABS_VALUE:.0e}"
+            f"absurd value: {name} = {value:.6g} of {where} is beyond +-{MAX_ABS_VALUE:.0e}"
         )
     bad_point = find_bad_map_point(scenario.map)
     if bad_point is not None:
         f, p, value = bad_point
+        where = f"map feature id {int(scenario.map.ids[f])} point {p}"
+        if not np.isfinite(value):
+            raise BadScenarioError(f"NaN coordinates: {where} is not finite")
         raise BadScenarioError(
-            f"absurd coordinate: map feature id {int(scenario.map.ids[f])} point {p} is at "
-            f"{value:.6g} m, beyond +-{MAX_ABS_VALUE:.0e} m"
+            f"absurd coordinate: {where} is at {value:.6g} m, beyond +-{MAX_ABS_VALUE:.0e} m"
         )
 
 
