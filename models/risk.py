@@ -5,7 +5,7 @@ risk-sensitivity level sigma choosing where (paper, Background "Risk Measures").
 as `costs (..., N)` with optional probability `weights (..., N)` (uniform when omitted); the
 level `sigma` is a float or a tensor broadcastable to the leading dimensions `(...)`.
 
-- CVaR: the weighted estimator of Hong et al. (2014) used by the paper (DESIGN.md section 1):
+- CVaR: the weighted estimator of Hong et al. (2014) used by the paper (docs/design.md section 1):
   sort the costs, VaR = first sorted cost whose cumulative weight reaches sigma,
   CVaR = VaR + 1 / (1 - sigma) * sum_i w_i relu(c_i - VaR). sigma = 0 gives the mean and
   sigma > 1 - eps the maximum. Differentiable with respect to the costs (the biaser's

@@ -1,6 +1,6 @@
 """Planner benchmark: median wall time of one CEM solve (one episode) on one CPU thread.
 
-DESIGN.md section 6: one solve with RAP at 1 prediction sample in at most 20 ms on one core,
+docs/design.md section 5: one solve with RAP at 1 prediction sample in at most 20 ms on one core,
 cost linear in the number of samples. The figure of each sample count is printed beside the
 1-sample baseline measured in the same run, as a ratio; no timed assertions anywhere.
 """

@@ -41,7 +41,7 @@ class PlannerKind(str, Enum):
 
 @dataclass
 class CEMConfig:
-    """CEM planner parameters (reference values, DESIGN.md section 2).
+    """CEM planner parameters (reference values, docs/design.md section 5).
 
     Attributes:
         num_control_samples: candidate control sequences per iteration.

@@ -121,7 +121,7 @@ TABLE1_ROWS: Final[list[EvalRow]] = [
     _row("cvae", 1, "risk-sensitive", 0.95, SHIFT_SCALE),
     _row("rap", 1, "risk-neutral", 0.95, SHIFT_SCALE),
 ]
-"""The six rows of the paper's Table 1 (DESIGN.md section 2)."""
+"""The six rows of the paper's Table 1 (docs/design.md section 5)."""
 
 TABLE1_PAPER: Final[dict[EvalRow, tuple[float, float]]] = dict(
     zip(

@@ -13,7 +13,7 @@ import json
 from dataclasses import asdict, dataclass, fields
 from typing import Any, Final
 
-# Reference neighbour selection (DESIGN.md section 5): up to 50, moving within 50 m,
+# Reference neighbour selection (docs/design.md section 5): up to 50, moving within 50 m,
 # static within 30 m.
 DEFAULT_MAX_NEIGHBOURS: Final[int] = 50
 DEFAULT_MOVING_RADIUS_M: Final[float] = 50.0

@@ -16,7 +16,7 @@ time t*, |d + t* dv|^2, which equals the paper's value whenever |dv| >= eps and 
 current distance as dv -> 0.
 
 The trajectory cost reduces J_t over time: the mean (the paper), or a mean discounted over
-*time* (the reference discounted over samples, DESIGN.md section 3).
+*time* (the reference discounted over samples, docs/design.md section 5).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Configuration of the didactic road-crossing simulator (paper section 5.1, DESIGN.md section 2).
+"""Configuration of the didactic road-crossing simulator (paper section 5.1, docs/design.md 5).
 
 World frame: x along the road (the robot drives towards +x from x = 0 at t = 0), y across it.
 The robot's lane is centred at y = 0; the second lane is above it; sidewalks of 1.5 m border

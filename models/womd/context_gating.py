@@ -1,4 +1,6 @@
-"""The modified multi-context-gating block (paper supplement, "Model architecture"; DESIGN.md 3).
+"""The modified multi-context-gating block (paper supplement "Model architecture").
+
+See docs/design.md section 5 for the reference facts.
 
 One context-gating (CG) block takes an agent set s (B, A, d), a cross set c (B, C, d) with its
 mask, and a global context g (B, d):

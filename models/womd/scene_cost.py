@@ -1,6 +1,6 @@
 """TTC cost on WOMD: the ego's ground-truth future (the robot's plan) against each forecast.
 
-DESIGN.md sections 1 and 3 and docs/womd.md "Cost". Per future step t (80 steps, 0.1 s):
+docs/design.md sections 1 and 5 and docs/womd.md "Cost". Per future step t (80 steps, 0.1 s):
 - ego: its recorded position and velocity (vx, vy) at step t (row 1 of the batch);
 - forecast: its position at t and the backward finite-difference velocity (the first step
   differences against the predicted agent's current position), as for every forecast source

@@ -114,7 +114,7 @@ def select_pairs(scenario: Scenario, mode: PairMode) -> tuple[list[PairSelection
 def select_neighbours(
     scenario: Scenario, pair: PairSelection, config: PreprocessConfig
 ) -> np.ndarray:
-    """Nearest neighbours of a pair at the current step (reference rule, DESIGN.md section 5).
+    """Nearest neighbours of a pair at the current step (reference rule, docs/design.md section 5).
 
     An agent valid at the current step is kept when it is moving (speed >= static_speed_mps)
     within moving_radius_m, or static within static_radius_m, of the nearer agent of the pair.

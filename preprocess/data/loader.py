@@ -4,7 +4,7 @@ Every batch is expressed in the frame of its *predicted* agent at the current st
 its position, x axis along its heading), whichever agent of the pair plays that role: the
 stored assignment (agent row 0 predicted, row 1 ego), the swapped one (the shard's ego becomes
 the predicted agent and the sample is re-centred and rotated on it), or a seeded random choice
-per sample (the reference swaps with probability 0.5 in training, DESIGN.md section 3).
+per sample (the reference swaps with probability 0.5 in training, docs/design.md section 5).
 
 Agent rows of a batch: 0 = predicted agent, 1 = ego, 2.. = neighbours. torch is imported only
 inside `to_torch` / `to`, so numpy-only users never load it.

@@ -7,7 +7,7 @@ descriptor pool (nothing clashes with an installed waymo or TensorFlow package),
 into classes by message_factory.
 
 Only the subset of the Scenario proto that the toolkit reads, plus lane topology, is
-declared (DESIGN.md section 4, field numbers as in waymo.open_dataset), so a plain parse does
+declared (docs/formats.md, field numbers as in waymo.open_dataset), so a plain parse does
 the work an official-package user's parse does; everything else - lidar and camera data
 (12, 13), the empty top-level field 3 of the real interactive record - is kept as unknown
 fields, which protobuf tolerates. Enum

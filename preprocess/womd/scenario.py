@@ -15,7 +15,7 @@ from typing import Final
 
 import numpy as np
 
-# WOMD facts (DESIGN.md section 4).
+# WOMD facts (docs/formats.md).
 WOMD_NUM_STEPS: Final[int] = 91
 """Steps per scenario: 10 past, 1 current, 80 future, at 10 Hz."""
 WOMD_CURRENT_INDEX: Final[int] = 10

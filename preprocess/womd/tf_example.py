@@ -1,6 +1,6 @@
 """WOMD tf.Example records <-> `Scenario`.
 
-Layout (DESIGN.md section 4): A agent slots (128 in WOMD) with `state/{past,current,future}/*`
+Layout (docs/formats.md): A agent slots (128 in WOMD) with `state/{past,current,future}/*`
 of shapes (A, 10), (A, 1), (A, 80) agent-major; roadgraph samples `roadgraph_samples/*` of
 N points (20000 or 30000: inferred, never assumed); traffic lights
 `traffic_light_state/{past,current,future}/*` of shapes (T_part, S) step-major. Invalid

@@ -1,6 +1,6 @@
 """TFRecord framing: stream records out of a file, verifying both CRCs, and write them back.
 
-A record on disk is (DESIGN.md section 4)::
+A record on disk is (docs/formats.md)::
 
     uint64 length (little-endian) | uint32 masked crc32c(length bytes)
     | data | uint32 masked crc32c(data)

@@ -3,7 +3,7 @@
 Varints, field skipping, and fixed-layout record arrays read by numpy.
 
 Why: pulling 23 000 ObjectStates out of a parsed Scenario attribute by attribute costs
-35-70 ms in Python (DESIGN.md section 4). On the wire, a run of repeated sub-messages of equal
+35-70 ms in Python (docs/formats.md). On the wire, a run of repeated sub-messages of equal
 encoded length and equal field layout (WOMD's ObjectStates: 59 bytes when valid, 11 when not;
 MapPoints: 27 bytes) is a fixed-stride byte array, so numpy can view all of it at once with a
 structured dtype. Every key byte, length byte and varint continuation bit of every record is

@@ -1,0 +1,1 @@
+"""Decoded scenario -> training samples: pair selection, neighbours, frames, map chunks."""
