@@ -16,6 +16,7 @@ EXPECTED = {
     "eval": None,
     "plan": None,
     "didactic": None,
+    "view": None,
     "train": {"cvae", "biaser"},
     "plot": {
         "scene",

@@ -1,0 +1,122 @@
+"""WOMD tab callbacks on the preprocessed fixtures, without a model and with a stub forecaster."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from models.risk import cvar
+from preprocess.data.loader import RoleAssignment
+from preprocess.plot_scene import read_sample
+from tests.viewer.stubs import StubForecaster
+from viewer.callbacks import Callbacks, parse_sample_label, sample_label
+from viewer.sources import PathRefused, ViewerSources
+from viewer.womd_tab import REFERENCE_SAMPLES, WomdRequest, WomdViewer
+
+SHARD = "synthetic_interactive_scenario.tfrecord.parquet"
+
+
+@pytest.fixture
+def sources(shards_dir: Path) -> ViewerSources:
+    return ViewerSources.from_options(shards_dir)
+
+
+def test_sample_list_and_filters(sources: ViewerSources) -> None:
+    viewer = WomdViewer(sources)
+    rows = viewer.samples(SHARD)
+    assert [r["index"] for r in rows] == [0]
+    first = read_sample(sources.shard(SHARD), 0)
+    assert rows[0]["scenario_id"] == first.scenario_id[0]
+    assert (rows[0]["predicted type"], rows[0]["ego type"]) == ("VEHICLE", "VEHICLE")
+    assert viewer.filter_samples(SHARD, ["VEHICLE"]) == rows
+    assert viewer.filter_samples(SHARD, ["PEDESTRIAN"]) == []
+    assert viewer.filter_samples(SHARD, [], "left_turn") == rows
+    assert viewer.filter_samples(SHARD, [], "no-such-id") == []
+    assert viewer.index_of(SHARD, first.scenario_id[0]) == 0
+    with pytest.raises(KeyError, match="no sample with scenario id"):
+        viewer.index_of(SHARD, "nope")
+    assert viewer.samples("synthetic_regular_scenario.tfrecord.parquet") == []
+    assert parse_sample_label(sample_label(rows[0])) == 0
+
+
+def test_scene_without_a_model(sources: ViewerSources) -> None:
+    viewer = WomdViewer(sources, None, note="no WOMD checkpoints given")
+    view = viewer.render(WomdRequest(SHARD, 0))
+    assert view.image_rgb.ndim == 3 and view.image_rgb.shape[2] == 3
+    assert view.image_rgb.dtype == np.uint8 and view.image_rgb.std() > 0
+    assert view.forecasts_m == {} and view.numbers == {}
+    assert view.message == "no WOMD checkpoints given"
+    swapped = viewer.render(WomdRequest(SHARD, 0, swapped=True))
+    assert not np.array_equal(swapped.image_rgb, view.image_rgb)
+    assert viewer.scene(WomdRequest(SHARD, 0, swapped=True)).batch.swapped[0]
+    zoomed = viewer.render(WomdRequest(SHARD, 0, extent_m=10.0))
+    assert not np.array_equal(zoomed.image_rgb, view.image_rgb)
+    with pytest.raises(IndexError, match=r"sample index 3 out of range \(1 samples\)"):
+        viewer.render(WomdRequest(SHARD, 3))
+    with pytest.raises(PathRefused):
+        viewer.render(WomdRequest("/etc/passwd", 0))
+
+
+def test_forecasts_are_the_forecasters_and_coloured_by_its_cost(sources: ViewerSources) -> None:
+    stub = StubForecaster()
+    viewer = WomdViewer(sources, stub)
+    request = WomdRequest(SHARD, 0, sigma=0.8, num_samples=16, seed=3)
+    view = viewer.render(request)
+    # known answer: the same seeded calls on the same batch
+    batch = read_sample(sources.shard(SHARD), 0, RoleAssignment.STORED).to("cpu")
+    ctx = stub.encode(batch)
+    unbiased = stub.sample(ctx, batch, 16, None, torch.Generator().manual_seed(3))
+    biased = stub.sample(ctx, batch, 16, 0.8, torch.Generator().manual_seed(4))
+    np.testing.assert_allclose(view.forecasts_m["unbiased"], unbiased[0].numpy())
+    np.testing.assert_allclose(view.forecasts_m["biased"], biased[0].numpy())
+    np.testing.assert_allclose(view.costs["biased"], stub.cost(batch, biased)[0].numpy(),
+                               rtol=1e-6)
+    ref = stub.sample(ctx, batch, REFERENCE_SAMPLES, None, torch.Generator().manual_seed(12345))
+    expected_ref = float(cvar(stub.cost(batch, ref)[0], 0.8))
+    assert view.numbers[f"CVaR reference at sigma 0.8 ({REFERENCE_SAMPLES} unbiased)"] == \
+        pytest.approx(expected_ref, rel=1e-6)
+    assert view.numbers["mean cost, biased (16)"] == pytest.approx(
+        float(view.costs["biased"].mean()))
+    # the drawn lines are those forecasts, coloured on the shared cost scale
+    scene = viewer.scene(request)
+    lines, title = scene.handles["biased"]
+    drawn = np.stack(lines.get_segments())
+    np.testing.assert_allclose(drawn, view.forecasts_m["biased"], rtol=1e-6)
+    assert f"{float(view.costs['biased'].mean()):.3f}" in title.get_text()
+    # the biased draw leans towards the ego: costlier than the unbiased one
+    assert view.costs["biased"].mean() > view.costs["unbiased"].mean()
+
+
+def test_sigma_move_reuses_the_context_and_changes_the_image(sources: ViewerSources) -> None:
+    stub = StubForecaster()
+    viewer = WomdViewer(sources, stub)
+    images = [viewer.render(WomdRequest(SHARD, 0, sigma=s)).image_rgb for s in (0.0, 1.0, 1.0)]
+    assert stub.encode_calls == 1  # one context per scene (issue 9, item 5)
+    assert not np.array_equal(images[0], images[1])
+    assert np.array_equal(images[1], images[2])  # seeded: same request, same picture
+    viewer.render(WomdRequest(SHARD, 0, swapped=True))
+    assert stub.encode_calls == 2
+
+
+def test_without_biaser_only_unbiased(sources: ViewerSources) -> None:
+    view = WomdViewer(sources, StubForecaster(has_biaser=False)).render(WomdRequest(SHARD, 0))
+    assert list(view.forecasts_m) == ["unbiased"]
+    assert "No --biaser" in view.message
+
+
+def test_callbacks_report_errors_on_the_page(sources: ViewerSources) -> None:
+    callbacks = Callbacks(didactic=None, womd=WomdViewer(sources, StubForecaster()))  # type: ignore[arg-type]
+    image, numbers, error = callbacks.womd_view("../../etc/passwd", "0: x", False, 0.5, 16,
+                                                40, 0, 0)
+    assert image is None and error.startswith("**Error:** refused '../../etc/passwd'")
+    image, numbers, error = callbacks.womd_view(SHARD, "7: x", False, 0.5, 16, 40, 0, 0)
+    assert image is None and "out of range (1 samples)" in error
+    image, numbers, error = callbacks.womd_view(SHARD, "0: x", False, 0.5, 16, 40, 0, 0)
+    assert error == "" and image is not None and "CVaR reference" in numbers
+    update, note = callbacks.womd_samples(SHARD, ["PEDESTRIAN"], "")
+    assert update["choices"] == [] and "No sample" in note
+    update, note = callbacks.womd_samples("elsewhere.parquet", [], "")
+    assert "refused" in note
