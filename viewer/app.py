@@ -124,7 +124,8 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
                 histogram = gr.Image(label="travel distance (bars coloured by mean TTC cost)",
                                      format="png", interactive=False,
                                      elem_id="didactic-histogram", scale=3)
-                didactic_numbers = gr.Markdown(elem_id="didactic-numbers")
+                with gr.Column(scale=2):
+                    didactic_numbers = gr.Markdown(elem_id="didactic-numbers")
         with gr.Tab("WOMD", id="womd"):
             with gr.Row():
                 skip_free = gr.Checkbox(False, label="only shards without skips")

@@ -337,17 +337,16 @@ class DidacticViewer:
             lines = trajectory_collection(ax)
             plan_line = ax.plot([], [], "s", color="#117a65", ms=3.5, zorder=6,
                                 label="risk-neutral CEM plan (every 0.5 s)")[0]
-            title = ax.set_title("", fontsize=9)
+            ax.set_title(self._scene_title(label, request, state.costs.get(label)), fontsize=9)
             if label in state.forecasts:
                 set_trajectories(lines, state.forecasts[label][0].numpy(),
                                  cost_colours(state.costs[label].numpy(), state.vmax))
-                title.set_text(self._scene_title(label, request, state.costs[label]))
                 if label in state.plans:
                     plan = state.plans[label][0].numpy()
                     plan_line.set_data(plan[::5, 0], plan[::5, 1])
-            else:
-                state.handles.update(lines=lines, plan=plan_line, title=title)
-                dynamic += [lines, plan_line, title]
+            else:  # titles stay static: drawing text is a good part of a frame's cost
+                state.handles.update(lines=lines, plan=plan_line)
+                dynamic += [lines, plan_line]
             if self.predictor is not None:
                 ax.legend(loc="upper left", fontsize=7, framealpha=0.85, ncol=2)
         list(axes.values())[-1].set_xlabel("x (m) along the road")
@@ -383,11 +382,10 @@ class DidacticViewer:
 
     @staticmethod
     def _scene_title(label: str, request: DidacticRequest, costs: Any) -> str:
-        name = {"unbiased": "unbiased CVAE forecasts (fed to the planner)",
-                "biased": f"risk-biased forecasts (RAP), sigma = {request.sigma:g} "
-                          "(fed to the planner)",
+        name = {"unbiased": "unbiased CVAE forecasts, fed to the planner",
+                "biased": "risk-biased forecasts (RAP) at the slider's sigma, fed to the planner",
                 "simulator": "simulator futures (no checkpoints given)"}[label]
-        return f"{name}: mean TTC cost {float(costs.mean()):.3f}"
+        return name if costs is None else f"{name}: mean TTC cost {float(costs.mean()):.3f}"
 
     def _histogram_bins(self, state: _StartState, label: str, futures: Any,
                         costs: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -424,15 +422,15 @@ class DidacticViewer:
                          f"{float(state.hist_costs[label].mean()):.3f}")
             else:
                 density, mean_cost = np.zeros(n_edges - 1), np.zeros(n_edges - 1)
-                title = names[label]
+                title = f"{names[label]} at the slider's sigma"
             bars = ax.bar(edges[:-1], density, width=float(edges[1] - edges[0]), align="edge",
                           color=cost_colours(mean_cost, state.vmax), edgecolor="k",
                           linewidth=0.3)
-            text = ax.set_title(title, fontsize=9)
+            ax.set_title(title, fontsize=8)
             ax.set_xlabel("travel distance in 5 s (m)")
             if label not in state.hist:
-                state.handles.update(bars=list(bars), hist_title=text)
-                dynamic += [*bars, text]
+                state.handles.update(bars=list(bars))
+                dynamic += list(bars)
         # Fixed height (bars of the biased panel above it are clipped) so the axes stay static.
         axes[0].set_ylim(0.0, 1.6 * max(top, 1e-3))
         axes[0].set_ylabel("fraction")
@@ -446,15 +444,12 @@ class DidacticViewer:
                          cost_colours(biased["costs"].numpy(), state.vmax))
         plan = biased["plan"][0].numpy()
         h["plan"].set_data(plan[::5, 0], plan[::5, 1])
-        h["title"].set_text(self._scene_title("biased", request, biased["costs"]))
         density, mean_cost = self._histogram_bins(state, "biased", biased["hist"],
                                                   biased["hist_costs"])
         for bar, height, colour in zip(h["bars"], density,
                                        cost_colours(mean_cost, state.vmax), strict=True):
             bar.set_height(float(height))
             bar.set_facecolor(colour)
-        h["hist_title"].set_text(f"risk-biased (RAP), sigma = {request.sigma:g}: mean cost "
-                                 f"{float(biased['hist_costs'].mean()):.3f}")
 
 
 def numbers_markdown(view: DidacticView) -> str:

@@ -272,11 +272,8 @@ class WomdViewer:
             scene.figure, scene.handles = self._draw_static(scene.batch, request, labels, vmax)
             scene.figure_key, scene.vmax = key, vmax
         for label in forecasts:
-            lines, title = scene.handles[label]
-            set_trajectories(lines, forecasts[label], cost_colours(costs[label], scene.vmax))
-            name = ("unbiased forecasts" if label == "unbiased"
-                    else f"risk-biased forecasts, sigma = {request.sigma:g}")
-            title.set_text(f"{name}\nmean TTC cost {float(costs[label].mean()):.3f}")
+            set_trajectories(scene.handles[label], forecasts[label],
+                             cost_colours(costs[label], scene.vmax))
         return scene.figure.frame()
 
     def _draw_static(self, batch: Any, request: WomdRequest, labels: tuple[str, ...],
@@ -309,10 +306,13 @@ class WomdViewer:
                              "predicted blue, ego red; solid past, dashed ground truth",
                              fontsize=9)
             else:
+                # titles stay static (text is a good part of a frame's cost); the mean costs
+                # are in the numbers beside the image
                 lines = trajectory_collection(ax, width=1.3, zorder=6)
-                title = ax.set_title(" \n ", fontsize=9)
-                handles[label] = (lines, title)
-                dynamic += [lines, title]
+                ax.set_title("unbiased forecasts" if label == "unbiased" else
+                             "risk-biased forecasts at the slider's sigma", fontsize=9)
+                handles[label] = lines
+                dynamic.append(lines)
             ax.set_xlim(cx - half, cx + half)
             ax.set_ylim(cy - half, cy + half)
             ax.set_aspect("equal")

@@ -42,4 +42,8 @@ def random_predictor():  # type: ignore[no-untyped-def]
 
     torch.manual_seed(0)
     config = ModelConfig()
-    return CVAEPredictor(DidacticCVAE(config), BiasedEncoder(config))
+    biaser = BiasedEncoder(config)
+    with torch.no_grad():  # its output layer starts at zero (biased = prior): make sigma matter
+        for p in biaser.parameters():
+            p.normal_(0.0, 0.3)
+    return CVAEPredictor(DidacticCVAE(config), biaser)

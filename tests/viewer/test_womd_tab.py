@@ -13,6 +13,7 @@ from preprocess.data.loader import RoleAssignment
 from preprocess.plot_scene import read_sample
 from tests.viewer.stubs import StubForecaster
 from viewer.callbacks import Callbacks, parse_sample_label, sample_label
+from viewer.render import cost_colours
 from viewer.sources import PathRefused, ViewerSources
 from viewer.womd_tab import REFERENCE_SAMPLES, WomdRequest, WomdViewer
 
@@ -82,10 +83,11 @@ def test_forecasts_are_the_forecasters_and_coloured_by_its_cost(sources: ViewerS
         float(view.costs["biased"].mean()))
     # the drawn lines are those forecasts, coloured on the shared cost scale
     scene = viewer.scene(request)
-    lines, title = scene.handles["biased"]
-    drawn = np.stack(lines.get_segments())
+    drawn = np.stack(scene.handles["biased"].get_segments())
     np.testing.assert_allclose(drawn, view.forecasts_m["biased"], rtol=1e-6)
-    assert f"{float(view.costs['biased'].mean()):.3f}" in title.get_text()
+    colours = scene.handles["biased"].get_colors()
+    expected_colours = cost_colours(view.costs["biased"], scene.vmax)
+    np.testing.assert_allclose(colours[:, :3], expected_colours[:, :3])
     # the biased draw leans towards the ego: costlier than the unbiased one
     assert view.costs["biased"].mean() > view.costs["unbiased"].mean()
 
