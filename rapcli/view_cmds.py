@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from rapcli.apps import app
+from rapcli.apps import app, bench_app
 
 
 @app.command("view")
@@ -51,6 +51,42 @@ def view(
         config = ServeConfig(host=host, port=port)
         sources = ViewerSources.from_options(shards, cvae or [], biaser or [], futures)
         serve(sources, config)
+    except (ValueError, CheckpointError, OSError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+@bench_app.command("viewer")
+def bench_viewer(
+    shards: Annotated[Path, typer.Option(help="Folder of Parquet shards (rap preprocess --out).")],
+    cvae: Annotated[
+        list[Path] | None, typer.Option(help="`rap train cvae` folder; once per family.")
+    ] = None,
+    biaser: Annotated[
+        list[Path] | None, typer.Option(help="`rap train biaser` folder of a --cvae family.")
+    ] = None,
+    samples: Annotated[int, typer.Option(help="Forecasts per panel.")] = 16,
+    moves: Annotated[int, typer.Option(help="Sigma moves timed (median reported).")] = 10,
+    threads: Annotated[int, typer.Option(help="torch intra-op threads.")] = 1,
+) -> None:
+    """Time a sigma-slider move of `rap view` beside one forecast call (and their ratio)."""
+    import torch
+
+    from models.training.checkpoint import CheckpointError
+    from viewer.app import load_womd_forecaster
+    from viewer.bench import bench_didactic, bench_womd, format_result
+    from viewer.sources import DIDACTIC, WOMD, ViewerSources
+
+    torch.set_num_threads(threads)
+    try:
+        sources = ViewerSources.from_options(shards, cvae or [], biaser or [])
+        if sources.pair(DIDACTIC) is None and sources.pair(WOMD) is None:
+            raise ValueError("--cvae: give a didactic and/or a WOMD training folder")
+        if sources.pair(DIDACTIC) is not None:
+            typer.echo(format_result(bench_didactic(sources, samples, moves)))
+        if sources.pair(WOMD) is not None:
+            forecaster, _ = load_womd_forecaster(sources)
+            typer.echo(format_result(bench_womd(sources, forecaster, samples, moves)))
     except (ValueError, CheckpointError, OSError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None

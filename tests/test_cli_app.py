@@ -27,7 +27,7 @@ EXPECTED = {
         "planner-time",
         "ttc-map",
     },
-    "bench": {"preprocess", "planner"},
+    "bench": {"preprocess", "planner", "viewer"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }

@@ -120,12 +120,9 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
             didactic_error = gr.Markdown(elem_id="didactic-error")
             scene = gr.Image(label="forecasts coloured by TTC cost, and the CEM plan",
                              format="png", interactive=False, elem_id="didactic-scene")
-            with gr.Row():
-                histogram = gr.Image(label="travel distance (bars coloured by mean TTC cost)",
-                                     format="png", interactive=False,
-                                     elem_id="didactic-histogram", scale=3)
-                with gr.Column(scale=2):
-                    didactic_numbers = gr.Markdown(elem_id="didactic-numbers")
+            histogram = gr.Image(label="travel distance (bars coloured by mean TTC cost)",
+                                 format="png", interactive=False, elem_id="didactic-histogram")
+            didactic_numbers = gr.Markdown(elem_id="didactic-numbers")
         with gr.Tab("WOMD", id="womd"):
             with gr.Row():
                 skip_free = gr.Checkbox(False, label="only shards without skips")
