@@ -27,7 +27,7 @@ EXPECTED = {
         "planner-time",
         "ttc-map",
     },
-    "bench": {"preprocess", "planner", "viewer"},
+    "bench": {"preprocess", "planner", "train", "viewer"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }
