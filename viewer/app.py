@@ -91,6 +91,7 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
     from viewer.didactic_tab import MAX_SAMPLES as DIDACTIC_MAX
     from viewer.didactic_tab import PRESET_HEADING_DEG, preset_starts
     from viewer.overview import overview_markdown, shard_overview
+    from viewer.render import IMAGE_FORMAT
     from viewer.womd_tab import MAX_SAMPLES as WOMD_MAX
     from viewer.womd_tab import TYPE_NAMES
 
@@ -119,9 +120,10 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
                 seed = gr.Number(0, precision=0, label="seed")
             didactic_error = gr.Markdown(elem_id="didactic-error")
             scene = gr.Image(label="forecasts coloured by TTC cost, and the CEM plan",
-                             format="png", interactive=False, elem_id="didactic-scene")
+                             format=IMAGE_FORMAT, interactive=False, elem_id="didactic-scene")
             histogram = gr.Image(label="travel distance (bars coloured by mean TTC cost)",
-                                 format="png", interactive=False, elem_id="didactic-histogram")
+                                 format=IMAGE_FORMAT, interactive=False,
+                                 elem_id="didactic-histogram")
             didactic_numbers = gr.Markdown(elem_id="didactic-numbers")
         with gr.Tab("WOMD", id="womd"):
             with gr.Row():
@@ -141,7 +143,7 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
                 pan_x = gr.Slider(-150.0, 150.0, 0.0, step=1.0, label="pan x (m)")
                 pan_y = gr.Slider(-150.0, 150.0, 0.0, step=1.0, label="pan y (m)")
             womd_error = gr.Markdown(elem_id="womd-error")
-            womd_image = gr.Image(label="scene", format="png", interactive=False,
+            womd_image = gr.Image(label="scene", format=IMAGE_FORMAT, interactive=False,
                                   elem_id="womd-scene")
             womd_numbers = gr.Markdown(elem_id="womd-numbers")
         with gr.Tab("Shards", id="shards"):

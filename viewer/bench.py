@@ -28,11 +28,14 @@ def _median_s(fn: Callable[[], Any], repeats: int) -> float:
     return statistics.median(times)
 
 
-def _png(image: Any) -> int:
+def _encode(image: Any) -> int:
+    """Encode an image as the page does (Gradio saves it with PIL in `IMAGE_FORMAT`)."""
     from PIL import Image
 
+    from viewer.render import IMAGE_FORMAT
+
     buffer = io.BytesIO()
-    Image.fromarray(image).save(buffer, format="png")
+    Image.fromarray(image).save(buffer, format=IMAGE_FORMAT)
     return buffer.tell()
 
 
@@ -56,8 +59,8 @@ def bench_didactic(sources: ViewerSources, num_samples: int = 16, moves: int = 1
 
     def move() -> None:
         view = viewer.render(DidacticRequest(x, y, sigma=next(it), num_samples=num_samples))
-        _png(view.scene_rgb)
-        _png(view.histogram_rgb)
+        _encode(view.scene_rgb)
+        _encode(view.histogram_rgb)
 
     redraw = _median_s(move, moves)
     data = viewer.episodes(DidacticRequest(x, y, num_samples=num_samples))
@@ -83,7 +86,7 @@ def bench_womd(sources: ViewerSources, forecaster: Any, num_samples: int = 16,
     it = iter([0.05 + 0.9 * i / max(moves - 1, 1) for i in range(moves)] * 2)
 
     def move() -> None:
-        _png(viewer.render(WomdRequest(shard, 0, sigma=next(it),
+        _encode(viewer.render(WomdRequest(shard, 0, sigma=next(it),
                                        num_samples=num_samples)).image_rgb)
 
     redraw = _median_s(move, moves)
@@ -98,6 +101,6 @@ def bench_womd(sources: ViewerSources, forecaster: Any, num_samples: int = 16,
 def format_result(result: dict[str, Any]) -> str:
     """One line: the redraw time, the forecast call time and their ratio."""
     return (f"{result['tab']}: sigma move redraw {1e3 * result['redraw_s']:.1f} ms "
-            f"(median of {result['moves']}, {result['samples']} samples, PNG encoding "
+            f"(median of {result['moves']}, {result['samples']} samples, image encoding "
             f"included) | one forecast call {1e3 * result['forecast_call_s']:.2f} ms | "
             f"ratio {result['ratio']:.0f}x")

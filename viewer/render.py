@@ -18,6 +18,9 @@ from typing import Any
 import numpy as np
 
 COST_CMAP = "coolwarm"  # the didactic figures' colour map for TTC cost (models/didactic/figures)
+# How the page's images are encoded. JPEG: PNG encoding of one ~1000 x 400 figure took 170 ms
+# on the shared 2-core machine against 18 ms for JPEG (measured with PIL, load average ~8).
+IMAGE_FORMAT = "jpeg"
 
 
 def new_figure(width_in: float, height_in: float, dpi: int = 90) -> tuple[Any, Any]:

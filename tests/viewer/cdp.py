@@ -126,3 +126,35 @@ class Browser:
                 self.process.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 self.process.kill()
+
+
+def screenshot_tab(binary: str, url: str, tab: str, image_id: str, out: Path,
+                   profile_dir: Path) -> Path:
+    """Open `url`, click the tab named `tab`, wait for the image `#image_id`, save a PNG."""
+    browser = Browser(binary, profile_dir)
+    try:
+        browser.send("Page.navigate", url=url)
+        browser.wait_for("document.querySelector('button[role=tab]') !== null", 120, "the page")
+        browser.evaluate("Array.from(document.querySelectorAll('button[role=tab]'))"
+                         f".find(b => b.innerText.trim() === {json.dumps(tab)}).click()")
+        browser.wait_for(f"(() => {{ const e = document.querySelector('#{image_id}'); "
+                         "const i = e && e.querySelector('img'); if (e && !i) "
+                         "return e.innerText.trim().length > 0; "
+                         "return i && i.complete && i.naturalWidth > 0; })()", 180, image_id)
+        time.sleep(1.0)  # let the numbers beside the image settle
+        return browser.screenshot(out)
+    finally:
+        browser.close()
+
+
+if __name__ == "__main__":
+    # python -m tests.viewer.cdp URL TAB IMAGE_ID OUT.png: a screenshot of a running `rap view`
+    import sys
+    import tempfile
+
+    url, tab, image_id, out = sys.argv[1:5]
+    chromium = find_chromium()
+    if chromium is None:
+        raise SystemExit("no Chromium found (apt-get install -y chromium, or set RAP_CHROMIUM)")
+    with tempfile.TemporaryDirectory() as profile:
+        print(screenshot_tab(chromium, url, tab, image_id, Path(out), Path(profile)))

@@ -10,10 +10,10 @@ The browser: $RAP_CHROMIUM, or `chromium` on the PATH; where none is found and t
 root with apt-get, the test installs Debian's `chromium` package (set RAP_NO_BROWSER_INSTALL=1
 to forbid that). It is skipped, saying why, only where no browser can be had.
 
-Screenshots for the docs: `RAP_VIEWER_SCREENSHOTS=docs/figures pytest tests/viewer/test_browser.py`
-writes viewer-didactic.png (at sigma 0.95, before the move), viewer-womd.png and
-viewer-shards.png there; with `bash scripts/demo.sh` run first, the page shows the demo's
-didactic-tiny pair (runs/demo/didactic) instead of the test's smaller one.
+Screenshots: `RAP_VIEWER_SCREENSHOTS=DIR pytest tests/viewer/test_browser.py` writes
+viewer-didactic.png (at sigma 0.95, before the move), viewer-womd.png and viewer-shards.png to
+DIR; with `bash scripts/demo.sh` run first, the page shows the demo's didactic-tiny pair
+(runs/demo/didactic) instead of the test's smaller one.
 """
 
 from __future__ import annotations
