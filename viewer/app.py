@@ -61,7 +61,26 @@ def load_viewers(sources: ViewerSources) -> Any:
 
     didactic = DidacticViewer(sources.pair(DIDACTIC))
     forecaster, note = load_womd_forecaster(sources)
-    return Callbacks(didactic, WomdViewer(sources, forecaster, note))
+    return Callbacks(didactic, WomdViewer(sources, forecaster, note, load_futures(sources)))
+
+
+def load_futures(sources: ViewerSources) -> dict[tuple[str, int], Any] | None:
+    """Read the `--futures` file (re-simulated futures per scene), or None when not given.
+
+    Raises:
+        ValueError: naming --futures when this build has no reader or the file is unreadable.
+    """
+    if sources.futures_file is None:
+        return None
+    try:
+        from synth.futures import read_futures  # type: ignore[import-not-found,unused-ignore]
+    except ImportError as exc:
+        raise ValueError(f"--futures: this build has no futures reader (synth.futures: {exc})"
+                         ) from exc
+    try:
+        return dict(read_futures(sources.futures_file))
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"--futures {sources.futures_file}: unreadable ({exc})") from exc
 
 
 def load_womd_forecaster(sources: ViewerSources) -> tuple[Any, str]:

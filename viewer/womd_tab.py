@@ -7,8 +7,9 @@ pan (offset of the view centre). With a WOMD forecaster (`models.womd.predictor`
 docs/viewer.md) the unbiased and the risk-biased forecasts are drawn side by side, each
 coloured by its TTC cost against the ego's ground-truth future, with their mean cost and the
 CVaR reference: the CVaR at sigma of many unbiased samples' costs (the paper's risk target,
-section 4). The role toggle swaps which agent of the pair is predicted
-(`preprocess.data.loader.RoleAssignment`).
+section 4), and with `--futures` the true CVaR: that of the costs of the scene's re-simulated
+futures (`rap synth generate --resample K`). The role toggle swaps which agent of the pair is
+predicted (`preprocess.data.loader.RoleAssignment`).
 
 Speed (issue 9, item 5): the model is loaded once; a scene's batch, its encoded context and the
 reference costs are cached per (shard, sample, roles), so a sigma or samples slider move costs
@@ -120,10 +121,12 @@ class WomdViewer:
         note: why there is no forecaster, shown on the page when `forecaster` is None.
     """
 
-    def __init__(self, sources: ViewerSources, forecaster: Any = None, note: str = "") -> None:
+    def __init__(self, sources: ViewerSources, forecaster: Any = None, note: str = "",
+                 futures: dict[tuple[str, int], Any] | None = None) -> None:
         self.sources = sources
         self.forecaster = forecaster
         self.note = note
+        self.futures = futures
         self._index: dict[str, list[dict[str, Any]]] = {}
         self._scene_key: tuple[str, int, bool] | None = None
         self._scene: _Scene | None = None
@@ -258,7 +261,39 @@ class WomdViewer:
                    for k, v in costs.items()}
         numbers[f"CVaR reference at sigma {sigma:g} ({REFERENCE_SAMPLES} unbiased)"] = float(
             cvar(scene.reference_costs, sigma))
+        if self.futures is not None:
+            truth = self._true_costs(scene)
+            if truth is None:
+                message = (message + " " if message else "") + (
+                    "No re-simulated futures for this sample's predicted agent in --futures "
+                    "(e.g. roles swapped): no true CVaR.")
+            else:
+                numbers[f"true CVaR at sigma {sigma:g} ({truth.shape[0]} re-simulated "
+                        "futures)"] = float(cvar(truth, sigma))
         return forecasts, costs, numbers, message
+
+    def _true_costs(self, scene: _Scene) -> Any:
+        """(K,) costs of the re-simulated futures of the sample's predicted agent, or None.
+
+        The futures file (docs/viewer.md, `rap synth generate --resample K`) holds K futures
+        per scene in world coordinates, keyed by scenario id and the track id of agent row 0;
+        they are mapped into the batch frame (the inverse of `SampleBatch.to_world`) and
+        costed like the forecasts, against the ego's ground-truth future.
+        """
+        import torch
+
+        assert self.futures is not None
+        batch = scene.batch
+        key = (batch.scenario_id[0], int(batch.agent_track_ids[0, 0]))
+        found = self.futures.get(key)
+        if found is None:
+            return None
+        world = np.asarray(found.futures_xy_m, dtype=np.float64)  # (K, 80, 2)
+        c, s = np.cos(batch.frame_yaw_rad[0]), np.sin(batch.frame_yaw_rad[0])
+        d = world - batch.frame_origin_xy_m[0]
+        local = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+        futures = torch.from_numpy(local.astype(np.float32))[None].to(self.forecaster.device)
+        return self.forecaster.cost(scene.torch_batch, futures)[0].float().cpu()
 
     def _frame(self, scene: _Scene, request: WomdRequest, forecasts: dict[str, np.ndarray],
                costs: dict[str, np.ndarray]) -> np.ndarray:

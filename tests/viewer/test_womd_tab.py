@@ -122,3 +122,28 @@ def test_callbacks_report_errors_on_the_page(sources: ViewerSources) -> None:
     assert update["choices"] == [] and "No sample" in note
     update, note = callbacks.womd_samples("elsewhere.parquet", [], "")
     assert "refused" in note
+
+
+def test_true_cvar_from_re_simulated_futures(sources: ViewerSources) -> None:
+    from dataclasses import dataclass
+
+    @dataclass
+    class FutureSet:  # the fields of synth.futures.FutureSet the viewer reads
+        futures_xy_m: np.ndarray
+
+    stub = StubForecaster()
+    batch = read_sample(sources.shard(SHARD), 0)
+    # K = 5 known futures in the batch frame, stored in world coordinates as the file does
+    rng = np.random.default_rng(0)
+    local = batch.agent_states[0, 0, 11:, :2][None] + rng.normal(0, 2.0, (5, 80, 2))
+    world = batch.to_world(local[None].astype(np.float32))[0]
+    key = (batch.scenario_id[0], int(batch.agent_track_ids[0, 0]))
+    viewer = WomdViewer(sources, stub, futures={key: FutureSet(world)})
+    view = viewer.render(WomdRequest(SHARD, 0, sigma=0.6))
+    expected = cvar(stub.cost(batch.to("cpu"), torch.from_numpy(local.astype(np.float32))[None])[0],
+                    0.6)
+    assert view.numbers["true CVaR at sigma 0.6 (5 re-simulated futures)"] == pytest.approx(
+        float(expected), rel=1e-4)
+    swapped = viewer.render(WomdRequest(SHARD, 0, swapped=True))
+    assert "No re-simulated futures" in swapped.message
+    assert not any(k.startswith("true CVaR") for k in swapped.numbers)
