@@ -170,11 +170,13 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
 
         didactic_inputs: list[Any] = [start_x, start_y, heading, sigma, samples, seed]
         didactic_outputs = [scene, histogram, didactic_numbers, didactic_error]
+        # One concurrency group per tab: its viewer's caches and figures are shared state.
         preset.change(callbacks.didactic_preset, preset, [start_x, start_y])
         for widget in didactic_inputs:
             widget.change(callbacks.didactic_view, didactic_inputs, didactic_outputs,
-                          trigger_mode="always_last")
-        page.load(callbacks.didactic_view, didactic_inputs, didactic_outputs)
+                          trigger_mode="always_last", concurrency_id="didactic")
+        page.load(callbacks.didactic_view, didactic_inputs, didactic_outputs,
+                  concurrency_id="didactic")
 
         def shard_choices(only_skip_free: bool) -> Any:
             names = overview["skip_free_shards"] if only_skip_free else sources.shard_names
@@ -182,13 +184,15 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
 
         skip_free.change(shard_choices, skip_free, shard)
         for widget in (shard, types, query):
-            widget.change(callbacks.womd_samples, [shard, types, query], [sample, womd_error])
-        page.load(callbacks.womd_samples, [shard, types, query], [sample, womd_error])
+            widget.change(callbacks.womd_samples, [shard, types, query], [sample, womd_error],
+                          concurrency_id="womd")
+        page.load(callbacks.womd_samples, [shard, types, query], [sample, womd_error],
+                  concurrency_id="womd")
         womd_inputs = [shard, sample, swapped, w_sigma, w_samples, extent, pan_x, pan_y]
         for widget in (sample, swapped, w_sigma, w_samples, extent, pan_x, pan_y):
             widget.change(callbacks.womd_view, womd_inputs, [womd_image, womd_numbers,
                                                              womd_error],
-                          trigger_mode="always_last")
+                          trigger_mode="always_last", concurrency_id="womd")
     return page
 
 
@@ -203,7 +207,8 @@ def serve(sources: ViewerSources, config: ServeConfig) -> None:
     page = build_app(sources, callbacks)
     import gradio as gr
 
-    # One callback at a time: the models and caches are shared, and the machine is small.
+    # One callback at a time per tab (concurrency groups in build_app): the models, caches and
+    # figures are shared, and the machine is small.
     page.queue(default_concurrency_limit=1)
     page.launch(server_name=config.host, server_port=config.port, share=False,
                 inbrowser=False, ssr_mode=False, show_error=True, footer_links=[],
