@@ -17,6 +17,7 @@ EXPECTED = {
     "plan": None,
     "didactic": None,
     "forecast": None,
+    "view": None,
     "train": {"cvae", "biaser"},
     "plot": {
         "scene",
@@ -28,7 +29,7 @@ EXPECTED = {
         "ttc-map",
         "forecast",
     },
-    "bench": {"preprocess", "planner", "train", "forecast"},
+    "bench": {"preprocess", "planner", "train", "forecast", "viewer"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
 }
