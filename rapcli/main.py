@@ -7,6 +7,7 @@ from rapcli import (  # noqa: F401  (imported for their command registrations)
     fixtures_cmds,
     planning_cmds,
     preprocess_cmds,
+    synth_cmds,
 )
 from rapcli.apps import app
 

@@ -119,26 +119,38 @@ def build_intersection_map() -> _Map:
     m = _Map([], [], [], {})
     for k in range(4):
         rot = k
-        m.add(f"in{k}", 100 + k, MapType.LANE_SURFACE_STREET, [
-            _rot(p, rot) for p in _line((half, -far), (half, -STOP_LINE_M), LANE_SPACING_M)
-        ])  # fmt: skip
-        m.add(f"out{k}", 110 + k, MapType.LANE_SURFACE_STREET, [
-            _rot(p, rot) for p in _line((-half, -STOP_LINE_M), (-half, -far), LANE_SPACING_M)
-        ])  # fmt: skip
+        m.add(
+            f"in{k}",
+            100 + k,
+            MapType.LANE_SURFACE_STREET,
+            [_rot(p, rot) for p in _line((half, -far), (half, -STOP_LINE_M), LANE_SPACING_M)],
+        )
+        m.add(
+            f"out{k}",
+            110 + k,
+            MapType.LANE_SURFACE_STREET,
+            [_rot(p, rot) for p in _line((-half, -STOP_LINE_M), (-half, -far), LANE_SPACING_M)],
+        )
     for k in range(4):
         # From in{k} (end (1.75, -12), heading north in approach-k coordinates):
         straight = _line((half, -STOP_LINE_M), (half, STOP_LINE_M), LANE_SPACING_M)
-        left = _arc((-STOP_LINE_M, -STOP_LINE_M), STOP_LINE_M + half, 0.0, math.pi / 2,
-                    LANE_SPACING_M)  # fmt: skip
-        right = _arc((STOP_LINE_M, -STOP_LINE_M), STOP_LINE_M - half, math.pi, math.pi / 2,
-                     LANE_SPACING_M)  # fmt: skip
+        left = _arc(
+            (-STOP_LINE_M, -STOP_LINE_M), STOP_LINE_M + half, 0.0, math.pi / 2, LANE_SPACING_M
+        )
+        right = _arc(
+            (STOP_LINE_M, -STOP_LINE_M), STOP_LINE_M - half, math.pi, math.pi / 2, LANE_SPACING_M
+        )
         m.add(f"straight{k}", 120 + k, MapType.LANE_SURFACE_STREET, [_rot(p, k) for p in straight])
         m.add(f"left{k}", 130 + k, MapType.LANE_SURFACE_STREET, [_rot(p, k) for p in left])
         m.add(f"right{k}", 140 + k, MapType.LANE_SURFACE_STREET, [_rot(p, k) for p in right])
     for k in range(4):
         centre = _line((0.0, -far), (0.0, -STOP_LINE_M), EDGE_SPACING_M)
-        m.add(f"centre{k}", 200 + k, MapType.ROAD_LINE_SOLID_DOUBLE_YELLOW,
-              [_rot(p, k) for p in centre])  # fmt: skip
+        m.add(
+            f"centre{k}",
+            200 + k,
+            MapType.ROAD_LINE_SOLID_DOUBLE_YELLOW,
+            [_rot(p, k) for p in centre],
+        )
         # Kerb of the corner between approach k and approach k+1 (south-east for k = 0).
         corner = STOP_LINE_M - 2 * KERB_RADIUS_M + road  # where the kerb starts to turn
         kerb = (
@@ -149,8 +161,12 @@ def build_intersection_map() -> _Map:
         m.add(f"kerb{k}", 300 + k, MapType.ROAD_EDGE_BOUNDARY, [_rot(p, k) for p in kerb])
         crosswalk = [(-road, -11.0), (road, -11.0), (road, -8.0), (-road, -8.0)]
         m.add(f"crosswalk{k}", 400 + k, MapType.CROSSWALK, [_rot(p, k) for p in crosswalk])
-    m.add("median", 310, MapType.ROAD_EDGE_MEDIAN,
-          _line((-0.3, -far), (-0.3, -far + 6.0), EDGE_SPACING_M))  # fmt: skip
+    m.add(
+        "median",
+        310,
+        MapType.ROAD_EDGE_MEDIAN,
+        _line((-0.3, -far), (-0.3, -far + 6.0), EDGE_SPACING_M),
+    )
     bump = [(-road, -24.0), (0.0, -24.0), (0.0, -23.2), (-road, -23.2)]  # east road, outgoing
     m.add("bump", 500, MapType.SPEED_BUMP, [_rot(p, 1) for p in bump])
     for d, k in enumerate((0, 3)):  # driveways on the south and west roads, east/north side
@@ -255,12 +271,28 @@ class _Plan:
 def _plan_left_turn(m: _Map, rng: random.Random) -> _Plan:
     """Plan an unprotected left turn from the south yielding to an oncoming car."""
     jitter = rng.uniform(-0.5, 0.5)
-    turner = _driver(m, 625, ["in0", "left0", "out3"], 6.0 + jitter,
-                     [(0, 7.0), (18, 2.0), (30, 0.0), (42, 0.0), (60, 6.0), (90, 8.0)])  # fmt: skip
-    oncoming = _driver(m, 2694, ["in2", "straight2", "out0"], 2.0,
-                       [(0, 10.0), (20, 9.0), (50, 10.0)], valid_steps=(0, 62))  # fmt: skip
-    sdc = _driver(m, 77, ["in0", "straight0", "out2"], 0.0,
-                  [(0, 6.0), (18, 1.5), (28, 0.0), (50, 0.0), (62, 3.0), (75, 0.0)])  # fmt: skip
+    turner = _driver(
+        m,
+        625,
+        ["in0", "left0", "out3"],
+        6.0 + jitter,
+        [(0, 7.0), (18, 2.0), (30, 0.0), (42, 0.0), (60, 6.0), (90, 8.0)],
+    )
+    oncoming = _driver(
+        m,
+        2694,
+        ["in2", "straight2", "out0"],
+        2.0,
+        [(0, 10.0), (20, 9.0), (50, 10.0)],
+        valid_steps=(0, 62),
+    )
+    sdc = _driver(
+        m,
+        77,
+        ["in0", "straight0", "out2"],
+        0.0,
+        [(0, 6.0), (18, 1.5), (28, 0.0), (50, 0.0), (62, 3.0), (75, 0.0)],
+    )
     agents = [
         turner,
         oncoming,
@@ -277,7 +309,7 @@ def _plan_left_turn(m: _Map, rng: random.Random) -> _Plan:
             [(0, 5.0), (12, 0.0), (80, 0.0), (90, 3.0)],
             kind=ObjectType.CYCLIST,
             size_m=(1.9, 0.7, 1.7),
-        ),  # fmt: skip
+        ),
         _driver(
             m, 1504, ["straight2", "out0"], 10.0, [(0, 11.0)], valid_steps=(0, 30)
         ),  # fmt: skip  # leaves the scene early
@@ -297,18 +329,28 @@ def _plan_left_turn(m: _Map, rng: random.Random) -> _Plan:
             [_rot((5.0, -30.0), 2)] * 91,
             [0.0] * 91,
             [True] * 91,
-        ),  # fmt: skip
+        ),
     ]
-    return _Plan(agents, sdc=2, objects_of_interest=[0, 1], tracks_to_predict=[0, 1, 4, 5],
-                 green_ns_until_step=40)  # fmt: skip
+    return _Plan(
+        agents,
+        sdc=2,
+        objects_of_interest=[0, 1],
+        tracks_to_predict=[0, 1, 4, 5],
+        green_ns_until_step=40,
+    )
 
 
 def _plan_pedestrian(m: _Map, rng: random.Random) -> _Plan:
     """Plan a right turn from the south that yields to a pedestrian on the east crosswalk."""
     start = 20 + rng.randrange(0, 6)
     ped = _walker(31, _rot((-5.5, -9.5), 1), _rot((6.0, -9.5), 1), start, 1.4)
-    turner = _driver(m, 32, ["in0", "right0", "out1"], 8.0,
-                     [(0, 8.0), (25, 3.0), (38, 0.0), (58, 0.0), (75, 5.0), (90, 7.0)])  # fmt: skip
+    turner = _driver(
+        m,
+        32,
+        ["in0", "right0", "out1"],
+        8.0,
+        [(0, 8.0), (25, 3.0), (38, 0.0), (58, 0.0), (75, 5.0), (90, 7.0)],
+    )
     sdc = _driver(m, 33, ["in2", "straight2", "out0"], 0.0, [(0, 6.5)])
     agents = [
         sdc,
@@ -322,10 +364,10 @@ def _plan_pedestrian(m: _Map, rng: random.Random) -> _Plan:
             0.0,
             [(0, 6.0), (30, 0.0), (60, 0.0), (80, 6.0)],
             valid_steps=(0, 91),
-        ),  # fmt: skip
+        ),
         # Appears late, stops at the red light, leaves the sensor range early.
         _driver(m, 36, ["in3"], 2.0, [(0, 5.0), (30, 0.0)], valid_steps=(5, 80)),
-        _driver(m, 37, ["in1", "straight1"], 8.0, [(0, 0.0)]),  # fmt: skip
+        _driver(m, 37, ["in1", "straight1"], 8.0, [(0, 0.0)]),
         _walker(38, _rot((6.5, -20.0), 2), _rot((6.5, 5.0), 2), 0, 1.1),
         _driver(
             m,
@@ -336,10 +378,15 @@ def _plan_pedestrian(m: _Map, rng: random.Random) -> _Plan:
             kind=ObjectType.CYCLIST,
             size_m=(1.8, 0.6, 1.7),
             valid_steps=(0, 36),
-        ),  # fmt: skip
+        ),
     ]
-    return _Plan(agents, sdc=0, objects_of_interest=[1, 2], tracks_to_predict=[1, 2, 4],
-                 green_ns_until_step=80)  # fmt: skip
+    return _Plan(
+        agents,
+        sdc=0,
+        objects_of_interest=[1, 2],
+        tracks_to_predict=[1, 2, 4],
+        green_ns_until_step=80,
+    )
 
 
 def _plan_free_flow(m: _Map, rng: random.Random) -> _Plan:
@@ -352,10 +399,10 @@ def _plan_free_flow(m: _Map, rng: random.Random) -> _Plan:
             ["in1", "straight1", "out3"],
             offset,
             [(0, 9.0), (20, 0.0), (65, 0.0), (80, 6.0)],
-        ),  # fmt: skip
+        ),
         _driver(
             m, 4002, ["in3", "left3", "out2"], 5.0, [(0, 7.0), (20, 0.0), (65, 0.0), (85, 6.0)]
-        ),  # fmt: skip
+        ),
         _driver(m, 4003, ["in0"], 10.0, [(0, 4.0), (25, 0.0)]),  # stops at the red light
         _driver(m, 4004, ["in2"], 4.0, [(0, 5.0), (40, 0.0)]),
         _parked(4005, _rot((2 * LANE_WIDTH_M - 0.9, -25.0), 3), math.pi / 2),
@@ -373,8 +420,13 @@ def _plan_free_flow(m: _Map, rng: random.Random) -> _Plan:
             valid_steps=(12, 40),
         ),
     ]
-    return _Plan(agents, sdc=0, objects_of_interest=[], tracks_to_predict=[1, 2, 3, 7],
-                 green_ns_until_step=25)  # fmt: skip
+    return _Plan(
+        agents,
+        sdc=0,
+        objects_of_interest=[],
+        tracks_to_predict=[1, 2, 3, 7],
+        green_ns_until_step=25,
+    )
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ EXPECTED = {
     "bench": {"preprocess", "planner"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
+    "synth": {"generate", "stats", "benchmark"},
 }
 
 

@@ -1,0 +1,231 @@
+"""Unprotected left turn against an oncoming vehicle: the turner yields or goes.
+
+Layout: a signalised four-arm junction (1-2 lanes per direction, lane width 3.2-3.8 m, the
+cross road at 90 +- 15 deg). North-south has a permissive green for the whole scene, the cross
+road is red and its queues wait at the stop lines. The turner (predicted agent) comes from the
+south and waits at its stop line; the ego comes from the north, straight on.
+
+Decision at the current step, with h = the ego's time to the conflict point at its current
+speed: P(go) = logistic((h - 4.1 s) / 0.6 s), 4.1 s being the HCM base critical headway of a
+left turn from the major street (DESIGN.md section 3b). "go": the turner leaves after a
+reaction time of 0.2-1.0 s and the ego slows if it must; "yield": the turner waits until the
+ego has cleared the conflict point, then for a gap of 4.1 s in the rest of the oncoming queue.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from preprocess.womd.scenario import SignalState
+from synth.layouts import build_junction
+from synth.motion import DT_S, Controls, SimState
+from synth.neighbours import (
+    free_walk_line,
+    parked,
+    pick_tracks_to_predict,
+    queue_behind,
+    sensor_range,
+    spread_on,
+    vehicle,
+    walker,
+)
+from synth.rules import (
+    HCM_LEFT_FROM_MAJOR_S,
+    Conflict,
+    conflict,
+    hold,
+    hold_many,
+    logistic,
+    passed,
+    redraw_speed,
+    time_to,
+)
+from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
+
+NAME = "left_turn"
+OUTCOMES = ("yield", "go")
+SPREAD_S = 0.6
+
+
+def _first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
+    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
+    reached = s_m >= at_m
+    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
+
+
+@dataclass
+class LeftTurnController:
+    """Rules of the left-turn scene (see the module docstring)."""
+
+    turner: int
+    ego: int
+    stop_s_m: float
+    oncoming: list[int]
+    conflicts: list[Conflict]  # turner (a) vs each oncoming agent (b)
+    turner_followers: list[int]
+    follower_release_m: float
+    red_queues: list[tuple[int, float]]  # (agent, stop line s)
+    outcomes: tuple[str, ...] = OUTCOMES
+
+    def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
+        """P(yield), P(go) from the ego's time to the conflict point."""
+        h = float(time_to(state, self.ego, self.conflicts[0].s_b_m)[0])
+        p_go = logistic((h - HCM_LEFT_FROM_MAJOR_S) / SPREAD_S)
+        return np.array([1.0 - p_go, p_go])
+
+    def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
+        """Return (B,) 1 (go) where the turner reaches the conflict point before the ego."""
+        c = self.conflicts[0]
+        return (
+            _first_pass(roll.s_m[:, self.turner], c.s_a_m)
+            < _first_pass(roll.s_m[:, self.ego], c.s_b_m)
+        ).astype(np.int8)
+
+    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+        """Draw go/yield, the reaction time and the future desired speeds."""
+        p_go = self.probabilities(plan, state)[1]
+        b = state.batch
+        state.mem["decision"] = (rng.random(b) < p_go).astype(np.int8)
+        state.mem["react_s"] = rng.uniform(0.2, 1.0, b)
+        state.mem["released"] = np.zeros(b, dtype=bool)
+        state.mem["clear_t"] = np.full(b, np.inf)
+        state.mem["all_clear"] = np.zeros(b, dtype=bool)
+        redraw_speed(state, rng, [self.turner])
+
+    def __post_init__(self) -> None:
+        self._red = np.array([a for a, _ in self.red_queues], dtype=np.int64)
+        self._red_stop = np.array([s for _, s in self.red_queues])
+
+    def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
+        """Signals, the turner's wait and release, the oncoming traffic's yielding."""
+        agents = plan.agents
+        if t == 0:
+            self._red_half = np.array([0.5 * agents[a].size_m[0] for a in self._red])
+        hold_many(controls, state, self._red, self._red_stop, self._red_half)
+        lt = agents[self.turner].size_m[0]
+        if t < CURRENT:
+            hold(controls, state, self.turner, self.stop_s_m, lt)
+            return
+        now = t * DT_S
+        mem = state.mem
+        if not mem["released"].all():
+            go = mem["decision"] == 1
+            ego_clear = passed(state, self.ego, self.conflicts[0].clear_b_m)
+            clear_t = mem["clear_t"]
+            mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now, clear_t)
+            start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
+            # After the ego (yield), the rest of the oncoming queue must leave a critical gap.
+            gap_ok = np.ones(state.batch, dtype=bool)
+            for agent, c in zip(self.oncoming[1:], self.conflicts[1:], strict=True):
+                gap_ok &= passed(state, agent, c.clear_b_m) | (
+                    time_to(state, agent, c.s_b_m) >= HCM_LEFT_FROM_MAJOR_S
+                )
+            mem["released"] |= (now >= start) & (go | gap_ok)
+            hold(controls, state, self.turner, self.stop_s_m, lt, ~mem["released"])
+        # Oncoming agents yield to a released turner that has not cleared their path.
+        if not mem.get("all_clear", np.zeros(1, dtype=bool)).all():
+            turner_in = mem["released"]
+            cleared = np.ones(state.batch, dtype=bool)
+            for agent, c in zip(self.oncoming, self.conflicts, strict=True):
+                gone = passed(state, self.turner, c.clear_a_m)
+                cleared &= gone
+                hold(controls, state, agent, c.hold_b_m, agents[agent].size_m[0], turner_in & ~gone)
+            mem["all_clear"] = cleared
+        # The turner's followers (going straight) wait behind it until it has turned away.
+        if self.turner_followers:
+            gone = passed(state, self.turner, self.follower_release_m)
+            if gone.any():
+                first = self.turner_followers[0]
+                controls.leader[:, first] = np.where(gone, -1, self.turner)
+
+
+def plan(rng: np.random.Generator) -> ScenePlan:
+    """Draw one left-turn scene (geometry, agents, rules) from the past stream."""
+    lanes = int(rng.integers(1, 3))
+    j = build_junction(rng, lanes, arm_length_m=(110.0, 45.0, 110.0, 45.0))
+    agents: list[AgentSpec] = []
+    turn = j.route(0, "left", 0)
+    straight0 = j.route(0, "straight", 0)
+    # Turner: 3-25 m before its stop line at step 0, slow enough to stop comfortably.
+    d0 = float(rng.uniform(3.0, 25.0))
+    v0 = float(min(rng.uniform(2.0, 8.0), np.sqrt(2 * 1.5 * d0)))
+    turner_spec = vehicle(rng, turn.path, 0.0, v0, float(rng.uniform(8.0, 12.0)))
+    turner_spec.s0_m = turn.stop_s_m - d0 - 0.5 * turner_spec.size_m[0]
+    agents.append(turner_spec)
+    ego_route = j.route(2, "straight", 0)
+    v_e = float(rng.uniform(8.0, 12.5))
+    ego_spec = vehicle(rng, ego_route.path, 0.0, v_e, v_e)
+    c0 = conflict(turn.path, turner_spec.size_m, ego_route.path, ego_spec.size_m)
+    if c0 is None:  # pragma: no cover - the junction guarantees the crossing
+        raise RuntimeError("left-turn route does not cross the oncoming route")
+    h = float(rng.uniform(1.8, 7.5))  # the ego's time to the conflict at the current step
+    ego_spec.s0_m = c0.s_b_m - h * v_e - CURRENT * DT_S * v_e
+    agents.append(ego_spec)
+    turner, ego = 0, 1
+    oncoming = [ego] + queue_behind(agents, rng, ego, int(rng.integers(0, 3)), cyclist_prob=0.0)
+    conflicts = [c0]
+    for agent in oncoming[1:]:
+        c = conflict(turn.path, turner_spec.size_m, ego_route.path, agents[agent].size_m)
+        assert c is not None
+        conflicts.append(c)
+    followers = queue_behind(agents, rng, turner, int(rng.integers(0, 3)), straight0.path)
+    # Cross-road queues at the red light.
+    red_queues: list[tuple[int, float]] = []
+    for arm in (1, 3):
+        r = j.route(arm, "straight", int(rng.integers(0, lanes)))
+        n = int(rng.integers(1, 4))
+        first = vehicle(rng, r.path, 0.0, float(rng.uniform(0.0, 6.0)), float(rng.uniform(8, 12)))
+        first.s0_m = r.stop_s_m - 0.5 * first.size_m[0] - float(rng.uniform(0.5, 20.0))
+        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * (r.stop_s_m - first.s0_m))))
+        agents.append(first)
+        idx = [len(agents) - 1] + queue_behind(agents, rng, len(agents) - 1, n - 1)
+        red_queues += [(i, r.stop_s_m) for i in idx]
+    if lanes == 2:  # through traffic beside the turner
+        r = j.route(0, "straight", 1)
+        v = float(rng.uniform(7.0, 12.0))
+        lead = vehicle(rng, r.path, float(rng.uniform(-10.0, 40.0)), v, v, cyclist_prob=0.15)
+        agents.append(lead)
+        queue_behind(agents, rng, len(agents) - 1, int(rng.integers(0, 2)))
+    # Parked cars far down the east exit (nobody drives there in this scene).
+    out1 = j.route(3, "straight", lanes - 1).path
+    for s in spread_on(rng, 30.0, int(rng.integers(0, 3)), 7.0):
+        agents.append(parked(rng, out1, out1.length_m - 5.0 - s))
+    # Walkers on the sidewalks of the cross road.
+    used: dict[object, list[float]] = {}
+    for _ in range(int(rng.integers(1, 5))):
+        key = (int(rng.choice([1, 3])), int(rng.choice([-1, 1])))
+        shift = free_walk_line(rng, used, key)
+        if shift is not None:
+            path = j.walkway(key[0], key[1], bool(rng.random() < 0.5), shift)
+            agents.append(walker(rng, path, float(rng.uniform(0.0, 30.0))))
+    for spec in agents[2:]:
+        sensor_range(rng, spec)
+    signals = np.zeros((4, STEPS), dtype=np.int8)
+    signals[[0, 2]] = SignalState.GO
+    signals[[1, 3]] = SignalState.STOP
+    for arm in range(4):
+        for lane in range(lanes):
+            r = j.route(arm, "stop", lane)
+            j.layout.signals.append((r.lane_feature, r.path.xy_m[-1], signals[arm]))
+    controller = LeftTurnController(
+        turner=turner,
+        ego=ego,
+        stop_s_m=turn.stop_s_m,
+        oncoming=oncoming,
+        conflicts=conflicts,
+        turner_followers=followers,
+        follower_release_m=turn.stop_s_m + 14.0,
+        red_queues=red_queues,
+    )
+    return ScenePlan(
+        NAME,
+        j.layout,
+        agents,
+        turner,
+        ego,
+        pick_tracks_to_predict(rng, agents, [turner, ego]),
+        controller,
+        {"gap_s": h, "lanes": lanes, "lane_width_m": j.lane_width_m},
+    )

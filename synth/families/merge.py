@@ -1,0 +1,213 @@
+"""Merge at an on-ramp (a lane that ends): the merging vehicle goes ahead of the ego or behind.
+
+Layout: a one-way road of 1-2 through lanes plus an acceleration lane on the right that ends
+150-190 m along (lane width 3.3-3.8 m, straight or a 250-1000 m radius). The predicted agent
+drives on the acceleration lane; the ego in the lane beside it, close by.
+
+Decision at the current step, with the lead time tau = (predicted position - ego position) /
+ego speed (negative when it is behind) and dv = predicted speed - ego speed:
+P(ahead) = logistic(tau / 0.5 s + dv / 2 m/s): a merging driver goes in front when already
+level or ahead, or faster, and behind otherwise. "ahead": it speeds up and changes lane once
+its rear is 0.5-1 s of the ego's speed ahead of the ego's front, the ego following it;
+"behind": it slows, drops in behind the ego, and changes lane there. Where the acceleration
+lane ends it waits if it could not merge.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from preprocess.womd.scenario import MapType
+from synth.layouts import build_corridor
+from synth.motion import DT_S, Controls, SimState
+from synth.neighbours import (
+    free_walk_line,
+    pick_tracks_to_predict,
+    queue_behind,
+    sensor_range,
+    vehicle,
+    walker,
+)
+from synth.paths import Path
+from synth.rules import hold, logistic
+from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
+
+NAME = "merge"
+OUTCOMES = ("behind", "ahead")
+LANE_CHANGE_S = 3.5
+
+
+@dataclass
+class MergeController:
+    """Rules of the on-ramp scene (see the module docstring)."""
+
+    merger: int
+    ego: int
+    ego_follower: int
+    ego_leader: int
+    ramp_end_m: float
+    shift_m: float
+    ramp_others: list[int]
+    outcomes: tuple[str, ...] = OUTCOMES
+
+    def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
+        """P(behind), P(ahead) from the lead time and the speed difference."""
+        s, v = state.s_m[0], state.v_mps[0]
+        tau = float(s[self.merger] - s[self.ego]) / max(float(v[self.ego]), 1.0)
+        dv = float(v[self.merger] - v[self.ego])
+        p = logistic(tau / 0.5 + dv / 2.0)
+        return np.array([1.0 - p, p])
+
+    def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
+        """(B,) 1 (ahead) when the merger ends up ahead of the ego."""
+        return (roll.s_m[:, self.merger, -1] > roll.s_m[:, self.ego, -1]).astype(np.int8)
+
+    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+        """Draw ahead/behind and the merger's new desired speed."""
+        p = self.probabilities(plan, state)[1]
+        b = state.batch
+        ahead = rng.random(b) < p
+        state.mem["decision"] = ahead.astype(np.int8)
+        v_e = state.v_des_mps[:, self.ego]
+        state.v_des_mps[:, self.merger] = np.where(
+            ahead, v_e + rng.uniform(2.0, 4.0, b), v_e - rng.uniform(1.0, 3.0, b)
+        )
+        # The ego lets a merger that goes ahead in: it eases off by 10-20 %.
+        state.v_des_mps[:, self.ego] = np.where(ahead, v_e * rng.uniform(0.8, 0.9, b), v_e)
+        state.mem["started"] = np.zeros(b, dtype=bool)
+        state.mem["margin_s"] = rng.uniform(1.0, 2.0, b)
+
+    def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
+        """When the merger moves across, and who follows whom."""
+        a = plan.agents
+        lm = a[self.merger].size_m[0]
+        if t < CURRENT:
+            hold(controls, state, self.merger, self.ramp_end_m, lm)
+            return
+        for other in self.ramp_others:  # the rest of the ramp queue waits at the lane end
+            hold(controls, state, other, self.ramp_end_m, a[other].size_m[0])
+        mem = state.mem
+        ahead = mem["decision"] == 1
+        s, v = state.s_m, state.v_mps
+        v_e = np.maximum(v[:, self.ego], 1.0)
+        lead = (s[:, self.merger] - 0.5 * lm) - (s[:, self.ego] + 0.5 * a[self.ego].size_m[0])
+        lag = (s[:, self.ego] - 0.5 * a[self.ego].size_m[0]) - (s[:, self.merger] + 0.5 * lm)
+        ok_ahead = ahead & (lead >= 0.5 * v_e * mem["margin_s"])
+        ok_behind = ~ahead & (lag >= 0.5 * v_e * mem["margin_s"])
+        if self.ego_follower >= 0:
+            gap_f = (s[:, self.merger] - 0.5 * lm) - (
+                s[:, self.ego_follower] + 0.5 * a[self.ego_follower].size_m[0]
+            )
+            ok_behind &= gap_f >= 0.5 * np.maximum(v[:, self.ego_follower], 1.0)
+        start = ~mem["started"] & (ok_ahead | ok_behind)
+        # Over 3.5 s of travel at the current speed, at least 30 m (a car's path curvature).
+        length = np.maximum(LANE_CHANGE_S * v[:, self.merger], 30.0)
+        state.start_lane_change(self.merger, start, length, self.shift_m)
+        mem["started"] = started = mem["started"] | start
+        progress = np.where(started, state.lane_change_progress(self.merger) + 1e-9, 0.0)
+        # Not across yet: wait at the end of the acceleration lane, braking for it only once
+        # it lies within the comfortable stopping distance plus 10 m (IDM alone would start
+        # slowing 60 m before it and never get ahead).
+        b = a[self.merger].idm.b_comf_mps2
+        reach = s[:, self.merger] + 0.5 * lm + v[:, self.merger] ** 2 / (2 * b) + 10.0
+        hold(
+            controls, state, self.merger, self.ramp_end_m, lm, ~started & (reach >= self.ramp_end_m)
+        )
+        # Behind: follow the ego once it is past (before that, slowing lets it pass);
+        # ahead: follow the ego's leader.
+        behind_lead = np.where(lag >= 0.0, self.ego, -1)
+        controls.leader[:, self.merger] = np.where(ahead, self.ego_leader, behind_lead)
+        controls.leader[:, self.ego] = np.where(ahead & started, self.merger, self.ego_leader)
+        if self.ego_follower >= 0:
+            controls.leader[:, self.ego_follower] = np.where(
+                ~ahead & (progress > 0.0), self.merger, self.ego
+            )
+
+
+def plan(rng: np.random.Generator) -> ScenePlan:
+    """Draw one on-ramp scene from the past stream."""
+    through = int(rng.integers(1, 3))
+    lanes = through + 1
+    road = build_corridor(rng, lanes, length_m=260.0, lane_marks=False)
+    w = road.lane_width_m
+    m = road.layout
+    ramp_end = float(rng.uniform(150.0, 190.0))
+    # The last lane is the acceleration lane: agents must be across by ramp_end; the lane
+    # (a taper) runs on 40 m so that a late lane change stays on it.
+    m.features[through] = (
+        MapType.LANE_SURFACE_STREET,
+        road.centre(road.lane_offset(through))[: int(ramp_end) + 41],
+    )
+    for lane in range(1, through):
+        m.add(MapType.ROAD_LINE_BROKEN_SINGLE_WHITE, road.centre(lane * w, 2.0))
+    m.add(
+        MapType.ROAD_LINE_SOLID_SINGLE_WHITE, road.centre(through * w, 2.0)[: int(ramp_end / 2) + 1]
+    )
+    paths = [road.lane_path(i) for i in range(lanes)]
+    agents: list[AgentSpec] = []
+    v_e = float(rng.uniform(9.0, 14.0))
+    s_e10 = float(rng.uniform(45.0, 70.0))
+    ego = vehicle(rng, paths[through - 1], s_e10 - CURRENT * DT_S * v_e, v_e, v_e)
+    v_m = v_e + float(rng.uniform(-3.0, 2.0))
+    tau = float(rng.uniform(-2.0, 2.0))
+    merger = vehicle(rng, paths[through], 0.0, v_m, v_m)
+    merger.s0_m = s_e10 + tau * v_e - CURRENT * DT_S * v_m
+    agents += [merger, ego]
+    v_l = v_e * float(rng.uniform(0.95, 1.1))
+    lead = vehicle(rng, paths[through - 1], 0.0, v_l, v_l)
+    lead.s0_m = ego.s0_m + float(rng.uniform(40.0, 60.0))
+    agents.append(lead)
+    ego.leader = 2
+    follower = -1
+    if rng.random() < 0.6:
+        f_spec = vehicle(rng, paths[through - 1], 0.0, v_e, v_e * 1.02, leader=1)
+        f_spec.s0_m = ego.s0_m - float(rng.uniform(35.0, 50.0))
+        agents.append(f_spec)
+        follower = len(agents) - 1
+    # Traffic behind the merger on the ramp, and on the other through lane.
+    ramp_others = []
+    if rng.random() < 0.5:
+        r_spec = vehicle(rng, paths[through], 0.0, v_m, v_m, leader=0)
+        r_spec.s0_m = merger.s0_m - float(rng.uniform(25.0, 40.0))
+        agents.append(r_spec)
+        ramp_others.append(len(agents) - 1)
+    for lane in range(through - 1):
+        v = float(rng.uniform(9.0, 14.0))
+        agents.append(vehicle(rng, paths[lane], float(rng.uniform(0.0, 80.0)), v, v))
+        queue_behind(agents, rng, len(agents) - 1, int(rng.integers(0, 3)), cyclist_prob=0.0)
+    used: dict[object, list[float]] = {}
+    target = len(agents) + int(rng.integers(2, 5))
+    for _ in range(12):
+        if len(agents) >= max(target, 7):
+            break
+        right = bool(rng.random() < 0.5)
+        shift = free_walk_line(rng, used, right)
+        if shift is None:
+            continue
+        lat = lanes * w + 2.5 + shift if right else -2.5 - shift
+        pts = road.centre(lat)[5:-5]
+        path = Path.from_points(pts if rng.random() < 0.5 else pts[::-1])
+        agents.append(walker(rng, path, float(rng.uniform(0.0, path.length_m - 20.0))))
+    for spec in agents[2:]:
+        sensor_range(rng, spec)
+    controller = MergeController(
+        merger=0,
+        ego=1,
+        ego_follower=follower,
+        ego_leader=2,
+        ramp_end_m=ramp_end,
+        shift_m=w,
+        ramp_others=ramp_others,
+    )
+    return ScenePlan(
+        NAME,
+        m,
+        agents,
+        0,
+        1,
+        pick_tracks_to_predict(rng, agents, [0, 1]),
+        controller,
+        {"lead_s": tau, "lanes": through, "lane_width_m": w},
+    )

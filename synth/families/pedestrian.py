@@ -1,0 +1,239 @@
+"""Pedestrian at a crosswalk in front of an approaching vehicle: waits or crosses.
+
+Layout: a two-way road (1-2 lanes per direction, lane width 3.3-3.8 m, straight or a
+250-1000 m radius), an unsignalised crosswalk 115-130 m along it, sidewalks on both sides. The
+pedestrian (predicted agent) walks along the sidewalk to the kerb and stops there; the ego
+drives towards the crosswalk in the lane nearest the pedestrian.
+
+Each pedestrian is a slow (0.9-1.1 m/s) or a fast (1.6-2.0 m/s) walker, with equal odds
+(DESIGN.md section 3b: slow walkers about 0.9 m/s, hurried 1.8-2 m/s); it shows in the past
+only while they walk up to the kerb. Decision at the current step, with h = the ego's time to
+the crosswalk at its current speed and t_c = (lane width + 0.8 m) / walking speed + 2 s (the
+time to clear the ego's lane plus a safety margin):
+P(cross) = logistic((h - t_c) / 0.8 s). "cross": the pedestrian steps out after 0.3-1.5 s and
+every vehicle yields to it; "wait": it lets the ego pass, then crosses in the next gap of t_c.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from preprocess.womd.scenario import MapType
+from synth.layouts import build_corridor
+from synth.motion import DT_S, Controls, SimState
+from synth.neighbours import (
+    free_walk_line,
+    pick_tracks_to_predict,
+    queue_behind,
+    sensor_range,
+    vehicle,
+    walker,
+)
+from synth.paths import Path, line
+from synth.rules import Conflict, conflict, hold, logistic, passed, time_to
+from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
+
+NAME = "pedestrian"
+OUTCOMES = ("wait", "cross")
+SPREAD_S = 0.8
+SLOW_MPS = (0.9, 1.1)
+FAST_MPS = (1.6, 2.0)
+
+
+def critical_gap_s(lane_width_m: float, walk_mps: float) -> float:
+    """t_c: time to clear the ego's lane at the walking speed, plus a 2 s margin."""
+    return (lane_width_m + 0.8) / walk_mps + 2.0
+
+
+def _first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
+    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
+    reached = s_m >= at_m
+    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
+
+
+@dataclass
+class PedestrianController:
+    """Rules of the crosswalk scene (see the module docstring)."""
+
+    ped: int
+    ego: int
+    kerb_s_m: float
+    walk_mps: float
+    t_c_s: float
+    vehicles: list[int]
+    conflicts: list[Conflict]  # pedestrian (a) vs each vehicle (b); the ego first
+    outcomes: tuple[str, ...] = OUTCOMES
+
+    def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
+        """P(wait), P(cross) from the ego's time to the crosswalk."""
+        h = float(time_to(state, self.ego, self.conflicts[0].s_b_m)[0])
+        p = logistic((h - self.t_c_s) / SPREAD_S)
+        return np.array([1.0 - p, p])
+
+    def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
+        """(B,) 1 (cross) when the pedestrian reaches the ego's lane before the ego does."""
+        c = self.conflicts[0]
+        return (
+            _first_pass(roll.s_m[:, self.ped], c.s_a_m)
+            < _first_pass(roll.s_m[:, self.ego], c.s_b_m)
+        ).astype(np.int8)
+
+    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+        """Draw cross/wait, the reaction time and the crossing speed."""
+        p = self.probabilities(plan, state)[1]
+        b = state.batch
+        state.mem["decision"] = (rng.random(b) < p).astype(np.int8)
+        state.mem["react_s"] = rng.uniform(0.3, 1.5, b)
+        state.mem["released"] = np.zeros(b, dtype=bool)
+        state.mem["clear_t"] = np.full(b, np.inf)
+        state.v_des_mps[:, self.ped] = self.walk_mps * rng.uniform(0.9, 1.1, b)
+
+    def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
+        """Hold and release the pedestrian; make vehicles yield to a crossing one."""
+        ped_len = plan.agents[self.ped].size_m[0]
+        if t < CURRENT:
+            hold(controls, state, self.ped, self.kerb_s_m, ped_len)
+            return
+        mem = state.mem
+        now = t * DT_S
+        if not mem["released"].all():
+            go = mem["decision"] == 1
+            ego_clear = passed(state, self.ego, self.conflicts[0].clear_b_m)
+            clear_t = mem["clear_t"]
+            mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now, clear_t)
+            start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
+            gap_ok = np.ones(state.batch, dtype=bool)
+            for agent, c in zip(self.vehicles[1:], self.conflicts[1:], strict=True):
+                gap_ok &= passed(state, agent, c.clear_b_m) | (
+                    time_to(state, agent, c.s_b_m) >= self.t_c_s
+                )
+            mem["released"] |= (now >= start) & (go | gap_ok)
+            hold(controls, state, self.ped, self.kerb_s_m, ped_len, ~mem["released"])
+        released = mem["released"]
+        if released.any():
+            for agent, c in zip(self.vehicles, self.conflicts, strict=True):
+                busy = released & ~passed(state, self.ped, c.clear_a_m)
+                if busy.any():
+                    hold(controls, state, agent, c.hold_b_m, plan.agents[agent].size_m[0], busy)
+
+
+def plan(rng: np.random.Generator) -> ScenePlan:
+    """Draw one crosswalk scene from the past stream."""
+    n = int(rng.integers(1, 3))
+    u_c = float(rng.uniform(115.0, 130.0))  # the ego's whole trajectory stays on the map
+    road = build_corridor(rng, 2 * n, length_m=u_c + 100.0, lane_marks=False)
+    w = road.lane_width_m
+    half = n * w
+    m = road.layout
+    m.add(MapType.ROAD_LINE_SOLID_DOUBLE_YELLOW, road.centre(half, 2.0))
+    if n == 2:
+        for lat in (w, 3 * w):
+            m.add(MapType.ROAD_LINE_BROKEN_SINGLE_WHITE, road.centre(lat, 2.0))
+    edge = 2 * half
+    m.add(
+        MapType.CROSSWALK,
+        np.array(
+            [
+                road.at(u_c - 1.5, -0.5),
+                road.at(u_c + 1.5, -0.5),
+                road.at(u_c + 1.5, edge + 0.5),
+                road.at(u_c - 1.5, edge + 0.5),
+            ]
+        ),
+    )
+    forward = [road.lane_path(i) for i in range(n, 2 * n)]  # lane n is next to the centre line
+    oncoming = [Path.from_points(road.centre(road.lane_offset(i))[::-1]) for i in range(n)]
+    agents: list[AgentSpec] = []
+    # The pedestrian: a slow or fast walker coming along the right sidewalk to the kerb.
+    walk = float(rng.uniform(*(SLOW_MPS if rng.random() < 0.5 else FAST_MPS)))
+    from_behind = rng.random() < 0.5
+    side = u_c + (-1 if from_behind else 1) * 20.0
+    kerb = road.at(u_c, edge + 0.45)
+    pts = np.concatenate(
+        [
+            line(
+                tuple(road.at(side, edge + 1.5)),
+                tuple(road.at(u_c + (-1.5 if from_behind else 1.5), edge + 1.5)),
+            ),
+            line(tuple(road.at(u_c, edge + 0.9)), tuple(kerb)),
+            line(tuple(kerb), tuple(road.at(u_c, -0.45)))[1:],
+            line(
+                tuple(road.at(u_c, -1.0)),
+                tuple(road.at(u_c + (2.0 if from_behind else -2.0), -1.8)),
+            ),
+        ]
+    )
+    ped_path = Path.from_points(pts)
+    kerb_s = ped_path.project(kerb)[0]
+    d0 = float(rng.uniform(0.0, 8.0))  # distance to the kerb at step 0
+    ped = walker(rng, ped_path, kerb_s - 0.3 - d0, walk)
+    ped.v0_mps = min(walk, float(np.sqrt(2 * 0.8 * max(d0, 0.01))))
+    agents.append(ped)
+    # The ego in the forward lane nearest the pedestrian.
+    v_e = float(rng.uniform(7.0, 12.0))
+    ego = vehicle(rng, forward[-1], 0.0, v_e, v_e)
+    c_ego = conflict(ped_path, ped.size_m, ego.path, ego.size_m)
+    assert c_ego is not None
+    h = float(rng.uniform(2.5, 8.0))
+    ego.s0_m = c_ego.s_b_m - (h + CURRENT * DT_S) * v_e
+    agents.append(ego)
+    vehicles = [1] + queue_behind(agents, rng, 1, int(rng.integers(0, 3)), cyclist_prob=0.1)
+    # Other traffic, placed where it can still stop comfortably (or has passed).
+    lanes = forward[:-1] + oncoming
+    for path in lanes:
+        count = int(rng.integers(0, 3))
+        if count == 0:
+            continue
+        v = float(rng.uniform(7.0, 12.0))
+        lead = vehicle(rng, path, 0.0, v, v, cyclist_prob=0.1)
+        c = conflict(ped_path, ped.size_m, path, lead.size_m)
+        assert c is not None
+        if rng.random() < 0.4:  # already past the crosswalk
+            lead.s0_m = c.clear_b_m + float(rng.uniform(2.0, 20.0))
+        else:  # 4-10 s away at the current step
+            lead.s0_m = c.s_b_m - (float(rng.uniform(4.0, 10.0)) + CURRENT * DT_S) * v
+        agents.append(lead)
+        vehicles.append(len(agents) - 1)
+        vehicles += queue_behind(agents, rng, len(agents) - 1, count - 1, cyclist_prob=0.1)
+    conflicts = []
+    for agent in vehicles:
+        c = conflict(ped_path, ped.size_m, agents[agent].path, agents[agent].size_m)
+        assert c is not None
+        conflicts.append(c)
+    # Walkers along both sidewalks, away from the crossing pedestrian's line.
+    used: dict[object, list[float]] = {}
+    target = len(agents) + int(rng.integers(2, 6))
+    for _ in range(12):
+        if len(agents) >= max(target, 7):
+            break
+        right = bool(rng.random() < 0.5)
+        shift = free_walk_line(rng, used, right)
+        if shift is None:
+            continue
+        lat = edge + 3.0 + shift if right else -3.0 - shift
+        pts = road.centre(lat)[5:-5]
+        path = Path.from_points(pts if rng.random() < 0.5 else pts[::-1])
+        agents.append(walker(rng, path, float(rng.uniform(0.0, path.length_m - 20.0))))
+    for spec in agents[2:]:
+        sensor_range(rng, spec)
+    controller = PedestrianController(
+        ped=0,
+        ego=1,
+        kerb_s_m=kerb_s,
+        walk_mps=walk,
+        t_c_s=critical_gap_s(w, walk),
+        vehicles=vehicles,
+        conflicts=conflicts,
+    )
+    return ScenePlan(
+        NAME,
+        m,
+        agents,
+        0,
+        1,
+        pick_tracks_to_predict(rng, agents, [0, 1]),
+        controller,
+        {"gap_s": h, "walk_mps": walk, "lanes": n, "lane_width_m": w},
+    )

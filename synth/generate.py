@@ -1,0 +1,280 @@
+"""`rap synth generate`: write N generated scenes as WOMD TFRecords, with labels and futures.
+
+Output directory:
+- `{prefix}.tfrecord-{f:05d}-of-{F:05d}`: the records, scenes split into F contiguous runs of
+  indices (like WOMD's shards); any F and worker count write the same scenes.
+- `scenes.parquet`: one row per scene: family, decision, stated probabilities, the pair's
+  track IDs, summary numbers (what the records do not say; read by `rap synth stats`).
+- `futures.parquet` (with `--resample K`): K re-simulated futures per scene (FUTURES.md
+  layout, docs/synth.md).
+- `synth_config.json`: the resolved config, beside the outputs.
+Every file is written under a temporary name and renamed when complete (rapio.atomic).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+from preprocess.womd.scenario import SourceFormat
+from rapio.atomic import atomic_path, atomic_write_json
+from synth.build import GeneratedScene, encode, generate_scenes
+from synth.families import FAMILIES
+
+CHUNK_SCENES: Final[int] = 32
+"""Scenes simulated side by side in one numpy state (amortises per-call overhead)."""
+CONFIG_NAME: Final[str] = "synth_config.json"
+SCENES_NAME: Final[str] = "scenes.parquet"
+FUTURES_NAME: Final[str] = "futures.parquet"
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Settings of one `rap synth generate` run (saved as synth_config.json).
+
+    Attributes:
+        scenes: N, number of scenes.
+        seed: dataset seed; scene i depends only on (seed, start + i).
+        start: index of the first scene (a validation split uses indices after training's).
+        files: F, output TFRecord files.
+        format: record format.
+        families: families the scenes cycle through (scene i is families[i % len]).
+        resample: K re-simulated futures per scene (0: no futures.parquet).
+        prefix: file name prefix (e.g. "training", "validation").
+    """
+
+    scenes: int
+    seed: int = 0
+    start: int = 0
+    files: int = 1
+    format: SourceFormat = SourceFormat.SCENARIO
+    families: tuple[str, ...] = field(default_factory=lambda: tuple(FAMILIES))
+    resample: int = 0
+    prefix: str = "synth"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "format", SourceFormat(self.format))
+        object.__setattr__(self, "families", tuple(self.families))
+        for name in ("scenes", "files"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"SynthConfig.{name} must be a positive integer, got {value!r}")
+        for name in ("seed", "start", "resample"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 0:
+                raise ValueError(f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
+        if self.files > self.scenes:
+            raise ValueError(f"SynthConfig.files={self.files} > scenes={self.scenes}")
+        if not self.families:
+            raise ValueError("SynthConfig.families must name at least one family")
+        unknown = [f for f in self.families if f not in FAMILIES]
+        if unknown:
+            raise ValueError(
+                f"SynthConfig.families: unknown {unknown}; known: {', '.join(FAMILIES)}"
+            )
+        if not self.prefix or "/" in self.prefix:
+            raise ValueError(
+                f"SynthConfig.prefix must be a plain file name part, got {self.prefix!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        out = asdict(self)
+        out["format"] = self.format.value
+        out["families"] = list(self.families)
+        return out
+
+    def file_name(self, f: int) -> str:
+        """Name of output file f (WOMD style: prefix.tfrecord-00000-of-00016)."""
+        return f"{self.prefix}.tfrecord-{f:05d}-of-{self.files:05d}"
+
+    def file_scenes(self, f: int) -> range:
+        """Global scene indices of file f: contiguous, sizes differ by at most one."""
+        lo = self.start + f * self.scenes // self.files
+        hi = self.start + (f + 1) * self.scenes // self.files
+        return range(lo, hi)
+
+
+@dataclass
+class GenerateSummary:
+    """What a run wrote and how long it took."""
+
+    out_dir: Path
+    files: list[Path]
+    scenes: int
+    bytes_written: int
+    wall_s: float
+    workers: int
+
+    @property
+    def scenes_per_s(self) -> float:
+        """Scenes per second (wall clock)."""
+        return self.scenes / max(self.wall_s, 1e-9)
+
+
+def _chunk(
+    task: tuple[SynthConfig, list[int]],
+) -> tuple[list[bytes], list[dict[str, Any]], list[dict[str, Any]]]:
+    """Worker: generate and encode one chunk of scenes."""
+    config, indices = task
+    scenes = generate_scenes(config.seed, indices, config.families, config.resample)
+    return (
+        [encode(g.scenario, config.format) for g in scenes],
+        [_label_row(g) for g in scenes],
+        [_futures_row(g) for g in scenes] if config.resample else [],
+    )
+
+
+def _label_row(g: GeneratedScene) -> dict[str, Any]:
+    row = asdict(g.label)
+    row["outcomes"] = list(row["outcomes"])
+    row["outcome_probs"] = list(row["outcome_probs"])
+    row["situation"] = json.dumps(row["situation"], sort_keys=True)
+    return row
+
+
+def _futures_row(g: GeneratedScene) -> dict[str, Any]:
+    assert g.futures is not None
+    return {
+        "scenario_id": g.label.scenario_id,
+        "track_id": g.label.predicted_track_id,
+        "ego_track_id": g.label.ego_track_id,
+        "family": g.label.family,
+        "outcomes": list(g.label.outcomes),
+        "outcome_probs": list(g.label.outcome_probs),
+        "decisions": g.futures.decisions,
+        "futures_xy_m": g.futures.futures_xy_m,
+    }
+
+
+def _tasks(config: SynthConfig) -> Iterator[tuple[int, tuple[SynthConfig, list[int]]]]:
+    for f in range(config.files):
+        idx = list(config.file_scenes(f))
+        for lo in range(0, len(idx), CHUNK_SCENES):
+            yield f, (config, idx[lo : lo + CHUNK_SCENES])
+
+
+def run_generate(
+    config: SynthConfig, out_dir: str | Path, workers: int = 1, show_progress: bool = True
+) -> GenerateSummary:
+    """Generate `config.scenes` scenes into `out_dir`.
+
+    Args:
+        config: what to generate.
+        out_dir: output directory (created).
+        workers: processes (chunks of scenes run in parallel; the parent writes the files in
+            order, so the output does not depend on `workers`).
+        show_progress: progress bar on stderr.
+
+    Raises:
+        ValueError: workers < 1.
+    """
+    from preprocess.womd.tfrecord import encode_record
+
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    labels: list[dict[str, Any]] = []
+    futures: list[dict[str, Any]] = []
+    paths: list[Path] = []
+    written = 0
+    tasks = list(_tasks(config))
+    pool = ProcessPoolExecutor(workers) if workers > 1 else None
+    try:
+        jobs = [t for _, t in tasks]
+        # Results come back in task order, and tasks are ordered by file: each file is
+        # written whole (under a temporary name) from its own chunks.
+        results = iter(pool.map(_chunk, jobs) if pool else map(_chunk, jobs))
+        with _progress(config.scenes, show_progress) as advance:
+            for f in range(config.files):
+                path = out / config.file_name(f)
+                chunks = sum(1 for g, _ in tasks if g == f)
+                with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+                    for _ in range(chunks):
+                        records, rows, frows = next(results)
+                        for data in records:
+                            framed = encode_record(data)
+                            fh.write(framed)
+                            written += len(framed)
+                        labels += rows
+                        futures += frows
+                        advance(len(rows))
+                paths.append(path)
+    finally:
+        if pool:
+            pool.shutdown(cancel_futures=True)
+    _write_labels(out / SCENES_NAME, labels)
+    if config.resample:
+        from synth.futures import write_futures
+
+        write_futures(out / FUTURES_NAME, futures, config.resample, config.seed)
+    wall = time.perf_counter() - start
+    atomic_write_json(
+        out / CONFIG_NAME,
+        {**config.to_dict(), "workers": workers, "wall_s": round(wall, 2)},
+        indent=2,
+    )
+    return GenerateSummary(out, paths, config.scenes, written, wall, workers)
+
+
+def _write_labels(path: Path, rows: list[dict[str, Any]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pa.Table.from_pylist(rows)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+
+
+class _progress:
+    """A rich progress bar over scenes (a no-op when disabled)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.enabled = total, enabled
+        self._bar: Any = None
+
+    def __enter__(self) -> Any:
+        if not self.enabled:
+            return lambda n: None
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._bar = Progress(
+            TextColumn("synth"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("scenes"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
+        )
+        self._bar.__enter__()
+        task = self._bar.add_task("synth", total=self.total)
+        return lambda n: self._bar.advance(task, n)
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+
+def read_labels(out_dir: str | Path) -> list[dict[str, Any]]:
+    """Rows of `scenes.parquet` (situation decoded from JSON)."""
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(Path(out_dir) / SCENES_NAME).to_pylist()
+    for row in rows:
+        row["situation"] = json.loads(row["situation"])
+    return rows

@@ -1,0 +1,135 @@
+"""Small behaviour rules the families' controllers combine (all vectorised over B rollouts).
+
+Stop positions are where an agent's *front* must stay behind; `hold` keeps the tightest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+
+from synth.motion import Controls, SimState
+from synth.paths import Path, crossing
+
+# Gap acceptance (DESIGN.md section 3b): HCM base critical headways, two-way stop control.
+HCM_LEFT_FROM_MAJOR_S: Final[float] = 4.1
+HCM_THROUGH_FROM_MINOR_S: Final[float] = 6.5
+HCM_FOLLOW_UP_S: Final[float] = 2.2
+CONFLICT_BUFFER_M: Final[float] = 1.0
+"""Clearance kept between two boxes at a conflict point, on top of their half sizes."""
+
+
+def logistic(z: float) -> float:
+    """Compute the logistic function 1 / (1 + exp(-z)) (numerically safe)."""
+    if z >= 0:
+        return 1.0 / (1.0 + math.exp(-z))
+    e = math.exp(z)
+    return e / (1.0 + e)
+
+
+def hold(
+    controls: Controls,
+    state: SimState,
+    agent: int,
+    front_m: float | np.ndarray,
+    length_m: float,
+    where: np.ndarray | bool = True,
+) -> None:
+    """Keep `agent`'s front behind `front_m` in the rollouts `where` (B,) is True.
+
+    Ignored in a rollout once the agent's front is already past the point by more than 0.5 m
+    (it has committed: braking then would only stop it inside the conflict area).
+    """
+    front = state.s_m[:, agent] + 0.5 * length_m
+    active = (front <= front_m + 0.5) & where
+    if active.all():
+        col = controls.stop_front_m[:, agent]
+        np.minimum(col, front_m, out=col)
+    elif active.any():
+        cur = controls.stop_front_m[:, agent]
+        controls.stop_front_m[:, agent] = np.where(active, np.minimum(cur, front_m), cur)
+
+
+def hold_many(
+    controls: Controls,
+    state: SimState,
+    agents: np.ndarray,
+    front_m: np.ndarray,
+    half_length_m: np.ndarray,
+) -> None:
+    """`hold` for several agents at once (every rollout): agents (N,), front_m (N,)."""
+    if agents.size == 0:
+        return
+    front = state.s_m[:, agents] + half_length_m
+    cur = controls.stop_front_m[:, agents]
+    controls.stop_front_m[:, agents] = np.where(
+        front <= front_m + 0.5, np.minimum(cur, front_m), cur
+    )
+
+
+def time_to(state: SimState, agent: int, s_m: float) -> np.ndarray:
+    """(B,) time for `agent` to reach arc length `s_m` at its current speed (0 once past)."""
+    dist = np.maximum(s_m - state.s_m[:, agent], 0.0)
+    return dist / np.maximum(state.v_mps[:, agent], 0.5)
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """Where two paths cross, and the hold and clear positions that keep their boxes apart.
+
+    Attributes:
+        s_a_m, s_b_m: arc length of the crossing on path a and on path b.
+        hold_a_m, hold_b_m: front positions at which a (b) waits for the other to pass.
+        clear_a_m, clear_b_m: centre positions past which a (b) no longer blocks the other.
+    """
+
+    s_a_m: float
+    s_b_m: float
+    hold_a_m: float
+    hold_b_m: float
+    clear_a_m: float
+    clear_b_m: float
+
+
+def conflict(
+    a: Path, size_a: tuple[float, float, float], b: Path, size_b: tuple[float, float, float]
+) -> Conflict | None:
+    """Find the conflict of two paths, or None when they do not cross.
+
+    The distances along each path are half the other's width over sin(crossing angle) plus
+    the buffer, plus the own half length: boxes that respect them cannot overlap.
+    """
+    hit = crossing(a, b)
+    if hit is None:
+        return None
+    s_a, s_b, angle = hit
+    sin = max(math.sin(angle), 0.35)
+    cos = math.cos(angle)
+    reach_a = (0.5 * size_b[1] + CONFLICT_BUFFER_M) / sin + 0.5 * size_b[0] * cos
+    reach_b = (0.5 * size_a[1] + CONFLICT_BUFFER_M) / sin + 0.5 * size_a[0] * cos
+    return Conflict(
+        s_a_m=s_a,
+        s_b_m=s_b,
+        hold_a_m=s_a - reach_a,
+        hold_b_m=s_b - reach_b,
+        clear_a_m=s_a + reach_a + 0.5 * size_a[0],
+        clear_b_m=s_b + reach_b + 0.5 * size_b[0],
+    )
+
+
+def passed(state: SimState, agent: int, s_m: float) -> np.ndarray:
+    """(B,) True where `agent`'s centre is past arc length `s_m`."""
+    return state.s_m[:, agent] > s_m
+
+
+def redraw_speed(
+    state: SimState, rng: np.random.Generator, agents: list[int], spread: float = 0.1
+) -> None:
+    """Re-draw the desired speed of `agents` for the future: x U(1 - spread, 1 + spread)."""
+    if not agents:
+        return
+    factor = rng.uniform(1.0 - spread, 1.0 + spread, size=(state.batch, len(agents)))
+    state.v_des_mps[:, agents] = state.v_des_mps[:, agents] * factor
