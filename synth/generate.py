@@ -199,6 +199,9 @@ def run_generate(
                 with atomic_path(path) as tmp, open(tmp, "wb") as fh:
                     for _ in range(chunks):
                         records, rows, frows = next(results)
+                        for row in rows:  # where each scene's record lies
+                            row["file"] = path.name
+                            row["record_index"] = row["index"] - config.file_scenes(f).start
                         for data in records:
                             framed = encode_record(data)
                             fh.write(framed)

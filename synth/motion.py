@@ -35,6 +35,8 @@ JERK_DOWN_MPS3: Final[float] = 12.0
 A_LAT_MAX_MPS2: Final[float] = 2.5
 """Lateral acceleration at which drivers cap their speed in curves."""
 PROFILE_STEP_M: Final[float] = 1.0
+CAP_GAIN_PER_S: Final[float] = 2.0
+"""Gain of the speed tracking above the curve-speed cap (1/s)."""
 
 
 @dataclass
@@ -150,7 +152,7 @@ class SimState:
 class SpeedProfile:
     """Curve-speed caps of every agent's path on a 1 m grid, gathered in one array.
 
-    The cap at s is the highest speed from which the driver can still slow, at its
+    The cap at s is the highest speed from which the driver can still slow, at half its
     comfortable deceleration, to sqrt(A_LAT_MAX / curvature) at every point ahead.
     """
 
@@ -159,10 +161,13 @@ class SpeedProfile:
         for path, b in zip(paths, b_comf_mps2.tolist(), strict=True):
             grid = np.arange(0.0, path.length_m + ahead_m, PROFILE_STEP_M)
             kappa = np.interp(grid, path.s_m, path.curvature(), right=0.0)
+            kappa[:-1] = np.maximum(kappa[:-1], kappa[1:])  # peaks between grid points
+            kappa[1:] = np.maximum(kappa[1:], kappa[:-1])
             local = np.sqrt(A_LAT_MAX_MPS2 / np.maximum(kappa, 1e-4))
             # Backward pass: v(s)^2 <= v(s + ds)^2 + 2 b ds.
             # v(s_i)^2 = min_j (v_local(s_j)^2 + 2 b (s_j - s_i)): a reversed running minimum.
-            ramp = 2.0 * b * PROFILE_STEP_M * np.arange(local.size)
+            # Half the comfortable deceleration: drivers ease into a curve early.
+            ramp = b * PROFILE_STEP_M * np.arange(local.size)
             best = np.minimum.accumulate((local * local + ramp)[::-1])[::-1]
             cap = np.sqrt(np.maximum(best - ramp, 0.0))
             caps.append(cap)
@@ -204,7 +209,8 @@ def idm_step(
         controls: leaders and stop positions for this step.
     """
     s, v = state.s_m, state.v_mps
-    v0 = np.minimum(state.v_des_mps * (1.0 + state.noise), profile.at(s))
+    cap = profile.at(s)
+    v0 = np.minimum(state.v_des_mps * (1.0 + state.noise), cap)
     np.maximum(v0, 0.05, out=v0)
     r = v / v0
     r *= r
@@ -230,6 +236,9 @@ def idm_step(
         z = s_star / np.maximum(gap, 0.05)
         acc = np.minimum(acc, free - z * z)
     acc = acc * model.a_max_mps2
+    # Above the curve-speed cap, track it within about half a second (the IDM free term
+    # alone brakes at most a_max x ((v / v0)^4 - 1), too gently when the cap drops fast).
+    acc = np.minimum(acc, (cap - v) * CAP_GAIN_PER_S)
     lo = np.maximum(state.a_mps2 - JERK_DOWN_MPS3 * DT_S, A_MIN_MPS2)
     hi = np.minimum(state.a_mps2 + JERK_UP_MPS3 * DT_S, A_MAX_MPS2)
     acc = np.minimum(np.maximum(acc, lo), hi) * model.moving

@@ -43,14 +43,16 @@ def hold(
     Ignored in a rollout once the agent's front is already past the point by more than 0.5 m
     (it has committed: braking then would only stop it inside the conflict area).
     """
+    if state.batch == 1:  # the recorded rollout: plain floats are 20x cheaper than numpy
+        w = bool(np.asarray(where).reshape(-1)[0])
+        fm = float(np.asarray(front_m).reshape(-1)[0])
+        if w and float(state.s_m[0, agent]) + 0.5 * length_m <= fm + 0.5:
+            controls.stop_front_m[0, agent] = min(float(controls.stop_front_m[0, agent]), fm)
+        return
     front = state.s_m[:, agent] + 0.5 * length_m
     active = (front <= front_m + 0.5) & where
-    if active.all():
-        col = controls.stop_front_m[:, agent]
-        np.minimum(col, front_m, out=col)
-    elif active.any():
-        cur = controls.stop_front_m[:, agent]
-        controls.stop_front_m[:, agent] = np.where(active, np.minimum(cur, front_m), cur)
+    col = controls.stop_front_m[:, agent]
+    controls.stop_front_m[:, agent] = np.where(active, np.minimum(col, front_m), col)
 
 
 def hold_many(

@@ -89,6 +89,8 @@ class AgentSpec:
         valid: [first, last) valid steps.
         leader: default leader (agent index on the same path coordinate), -1 for none.
         stop_at_end: hold at the end of the path (walkers at the end of a walkway).
+        hold_at_m: a stop position the agent's front keeps behind for the whole scene (a red
+            light, a queue waiting its turn), applied by the engine; inf for none.
     """
 
     kind: ObjectType
@@ -103,6 +105,7 @@ class AgentSpec:
     valid: tuple[int, int] = (0, STEPS)
     leader: int = -1
     stop_at_end: bool = False
+    hold_at_m: float = float("inf")
 
 
 @dataclass
@@ -224,6 +227,8 @@ class _Engine:
         self.agent_offset = np.repeat(self.offsets[:-1], sizes)
         self.end_stop = np.array([a.path.length_m if a.stop_at_end else np.inf for a in agents])
         self.model.any_leader = bool((self.leader >= 0).any())
+        self.static_hold = np.array([a.hold_at_m for a in agents])
+        self.any_static_hold = bool(np.isfinite(self.static_hold).any())
 
     @property
     def num_agents(self) -> int:
@@ -283,7 +288,15 @@ class _Engine:
         spans = [(int(self.offsets[k]), int(self.offsets[k + 1])) for k in range(len(self.plans))]
         for t in range(t0, t1):
             local.leader[...] = self.leader
-            local.stop_front_m[...] = self.end_stop
+            if self.any_static_hold:
+                front = state.s_m + self.model.half_length_m
+                local.stop_front_m[...] = np.where(
+                    front <= self.static_hold + 0.5,
+                    np.minimum(self.end_stop, self.static_hold),
+                    self.end_stop,
+                )
+            else:
+                local.stop_front_m[...] = self.end_stop
             for plan, view, rng, (a, b) in zip(self.plans, views, rngs, spans, strict=True):
                 ctl = Controls(local.leader[:, a:b], local.stop_front_m[:, a:b])
                 plan.controller.control(plan, t, view, ctl)

@@ -33,7 +33,7 @@ from synth.neighbours import (
     vehicle,
     walker,
 )
-from synth.rules import Conflict, conflict, hold, hold_many, logistic, passed, time_to
+from synth.rules import Conflict, conflict, hold, logistic, passed, time_to
 from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
 
 NAME = "all_way_stop"
@@ -57,12 +57,8 @@ class AllWayStopController:
     stop_ego_m: float
     conflict: Conflict  # predicted (a) vs ego (b)
     right_of_way: float
-    waiting: list[tuple[int, float]]  # agents that wait at their stop line all scene
+    waiting: list[tuple[int, float]]  # agents waiting at a line all scene (engine holds)
     outcomes: tuple[str, ...] = OUTCOMES
-
-    def __post_init__(self) -> None:
-        self._wait = np.array([a for a, _ in self.waiting], dtype=np.int64)
-        self._wait_stop = np.array([s for _, s in self.waiting])
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
         """P(second), P(first) from the arrival times and the right-of-way rule."""
@@ -95,9 +91,6 @@ class AllWayStopController:
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Full stops, then the order of the decision."""
         a = plan.agents
-        if t == 0:
-            self._half = np.array([0.5 * a[i].size_m[0] for i in self._wait])
-        hold_many(controls, state, self._wait, self._wait_stop, self._half)
         pair = (self.pred, self.ego)
         stops = (self.stop_pred_m, self.stop_ego_m)
         if t < CURRENT:
@@ -105,6 +98,8 @@ class AllWayStopController:
                 hold(controls, state, agent, stop, a[agent].size_m[0])
             return
         mem = state.mem
+        if mem["released"].all():
+            return
         now = t * DT_S
         for k, (agent, stop) in enumerate(zip(pair, stops, strict=True)):
             near = state.s_m[:, agent] + 0.5 * a[agent].size_m[0] >= stop - 3.0
@@ -183,6 +178,8 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         sensor_range(rng, spec)
     for arm in range(4):  # one sign per approach, on the kerb at the stop line
         j.layout.add(MapType.STOP_SIGN, j.point(arm, j.stop_m, lanes * j.lane_width_m + 1.0)[None])
+    for i, stop in waiting:  # held by the engine for the whole scene
+        agents[i].hold_at_m = stop
     controller = AllWayStopController(
         pred=0,
         ego=1,

@@ -36,7 +36,6 @@ from synth.rules import (
     Conflict,
     conflict,
     hold,
-    hold_many,
     logistic,
     passed,
     redraw_speed,
@@ -66,7 +65,7 @@ class LeftTurnController:
     conflicts: list[Conflict]  # turner (a) vs each oncoming agent (b)
     turner_followers: list[int]
     follower_release_m: float
-    red_queues: list[tuple[int, float]]  # (agent, stop line s)
+    red_queues: list[tuple[int, float]]  # (agent, stop line s): held by the engine
     outcomes: tuple[str, ...] = OUTCOMES
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
@@ -94,16 +93,9 @@ class LeftTurnController:
         state.mem["all_clear"] = np.zeros(b, dtype=bool)
         redraw_speed(state, rng, [self.turner])
 
-    def __post_init__(self) -> None:
-        self._red = np.array([a for a, _ in self.red_queues], dtype=np.int64)
-        self._red_stop = np.array([s for _, s in self.red_queues])
-
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Signals, the turner's wait and release, the oncoming traffic's yielding."""
         agents = plan.agents
-        if t == 0:
-            self._red_half = np.array([0.5 * agents[a].size_m[0] for a in self._red])
-        hold_many(controls, state, self._red, self._red_stop, self._red_half)
         lt = agents[self.turner].size_m[0]
         if t < CURRENT:
             hold(controls, state, self.turner, self.stop_s_m, lt)
@@ -182,6 +174,8 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         agents.append(first)
         idx = [len(agents) - 1] + queue_behind(agents, rng, len(agents) - 1, n - 1)
         red_queues += [(i, r.stop_s_m) for i in idx]
+        for i in idx:  # they obey the red light for the whole scene
+            agents[i].hold_at_m = r.stop_s_m
     if lanes == 2:  # through traffic beside the turner
         r = j.route(0, "straight", 1)
         v = float(rng.uniform(7.0, 12.0))

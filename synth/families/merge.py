@@ -83,12 +83,13 @@ class MergeController:
         """When the merger moves across, and who follows whom."""
         a = plan.agents
         lm = a[self.merger].size_m[0]
-        if t < CURRENT:
-            hold(controls, state, self.merger, self.ramp_end_m, lm)
+        if t < CURRENT:  # far from the lane end in the past: nothing to decide yet
             return
-        for other in self.ramp_others:  # the rest of the ramp queue waits at the lane end
-            hold(controls, state, other, self.ramp_end_m, a[other].size_m[0])
         mem = state.mem
+        if "final_leaders" in mem:  # every rollout is across: who follows whom is settled
+            for agent, lead in zip(self._roles(), mem["final_leaders"].T, strict=True):
+                controls.leader[:, agent] = lead
+            return
         ahead = mem["decision"] == 1
         s, v = state.s_m, state.v_mps
         v_e = np.maximum(v[:, self.ego], 1.0)
@@ -124,6 +125,11 @@ class MergeController:
             controls.leader[:, self.ego_follower] = np.where(
                 ~ahead & (progress > 0.0), self.merger, self.ego
             )
+        if started.all() and (progress >= 1.0).all():
+            mem["final_leaders"] = np.stack([controls.leader[:, r] for r in self._roles()], 1)
+
+    def _roles(self) -> list[int]:
+        return [self.merger, self.ego] + ([self.ego_follower] if self.ego_follower >= 0 else [])
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:
@@ -173,6 +179,7 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         r_spec.s0_m = merger.s0_m - float(rng.uniform(25.0, 40.0))
         agents.append(r_spec)
         ramp_others.append(len(agents) - 1)
+        r_spec.hold_at_m = ramp_end  # the rest of the ramp queue waits at the lane end
     for lane in range(through - 1):
         v = float(rng.uniform(9.0, 14.0))
         agents.append(vehicle(rng, paths[lane], float(rng.uniform(0.0, 80.0)), v, v))

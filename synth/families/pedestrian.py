@@ -112,11 +112,15 @@ class PedestrianController:
             mem["released"] |= (now >= start) & (go | gap_ok)
             hold(controls, state, self.ped, self.kerb_s_m, ped_len, ~mem["released"])
         released = mem["released"]
-        if released.any():
+        if released.any() and not mem.get("crossed", np.zeros(1, dtype=bool)).all():
+            crossed = np.ones(state.batch, dtype=bool)
             for agent, c in zip(self.vehicles, self.conflicts, strict=True):
-                busy = released & ~passed(state, self.ped, c.clear_a_m)
+                gone = passed(state, self.ped, c.clear_a_m)
+                crossed &= gone
+                busy = released & ~gone
                 if busy.any():
                     hold(controls, state, agent, c.hold_b_m, plan.agents[agent].size_m[0], busy)
+            mem["crossed"] = crossed
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:
