@@ -36,7 +36,15 @@ def test_any_file_and_worker_split_writes_the_same_scenes(tmp_path: Path) -> Non
     assert len(one.files) == 1 and len(three.files) == 3
     assert [p.name for p in three.files] == [f"synth.tfrecord-0000{i}-of-00003" for i in range(3)]
     assert _records(tmp_path / "a") == _records(tmp_path / "b")
-    assert read_labels(tmp_path / "a") == read_labels(tmp_path / "b")
+    where = ("file", "record_index")  # the only label columns that depend on the split
+
+    def labels(d: Path) -> list[dict]:
+        return [{k: v for k, v in r.items() if k not in where} for r in read_labels(d)]
+
+    assert labels(tmp_path / "a") == labels(tmp_path / "b")
+    rows = read_labels(tmp_path / "b")
+    assert [r["file"] for r in rows[:5]] == [three.files[0].name] * 4 + [three.files[1].name]
+    assert [r["record_index"] for r in rows[:5]] == [0, 1, 2, 3, 0]
     assert (tmp_path / "a" / "synth_config.json").is_file()
 
 
