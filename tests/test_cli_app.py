@@ -32,6 +32,7 @@ EXPECTED = {
     "bench": {"preprocess", "planner", "train", "forecast", "viewer"},
     "fixtures": {"generate", "check"},
     "sim": {"generate"},
+    "synth": {"generate", "stats", "benchmark"},
 }
 
 
