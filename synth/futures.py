@@ -34,12 +34,14 @@ class FutureSet:
         futures_xy_m: (K, 80, 2) float64 world positions, steps 11..90.
         outcomes: outcome names (index = decision code).
         outcome_probs: (O,) stated probability of each outcome.
+        ego_track_id: track id of the scene's ego (-1 if unknown).
     """
 
     decisions: np.ndarray
     futures_xy_m: np.ndarray
     outcomes: tuple[str, ...]
     outcome_probs: np.ndarray
+    ego_track_id: int = -1
 
 
 def write_futures(path: str | Path, rows: list[dict[str, Any]], resamples: int, seed: int) -> None:
@@ -84,39 +86,81 @@ def write_futures(path: str | Path, rows: list[dict[str, Any]], resamples: int, 
         pq.write_table(table, tmp, compression="zstd")
 
 
+class FuturesFileError(ValueError):
+    """A futures file that cannot be used (the message names the file and what is wrong)."""
+
+
+REQUIRED_COLUMNS: Final[tuple[str, ...]] = (
+    "scenario_id", "track_id", "ego_track_id", "decisions", "futures_xy_m",
+)  # fmt: skip
+
+
 def read_futures(path: str | Path) -> dict[tuple[str, int], FutureSet]:
-    """Read futures.parquet: (scenario_id, track_id) -> `FutureSet`.
+    """Read and check futures.parquet: (scenario_id, track_id) -> `FutureSet`.
+
+    The one reader of the format (Table 2's truth columns, `rap view --futures` and the
+    synth tests all use it).
 
     Raises:
-        ValueError: not a futures file of a known version (the message names the file).
+        FuturesFileError: missing file, not Parquet, another version, a missing column,
+            futures not of shape (K, 80, 2), K differing between columns, non-finite values
+            or a repeated (scenario, track); the message names the file.
     """
+    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    table = pq.read_table(path)
+    from preprocess.shards.schema import column_to_numpy
+
+    file = Path(path)
+    if not file.is_file():
+        raise FuturesFileError(f"{file}: futures file not found")
+    try:
+        table = pq.read_table(file)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise FuturesFileError(f"{file}: not a readable Parquet file ({exc})") from exc
     meta = table.schema.metadata or {}
     version = meta.get(b"rap_futures_version")
     if version != FUTURES_VERSION.encode():
-        raise ValueError(
-            f"{path}: not a futures.parquet of version {FUTURES_VERSION} "
-            f"(rap_futures_version={version!r})"
+        raise FuturesFileError(
+            f"{file}: expected rap_futures_version = {FUTURES_VERSION} in the schema metadata,"
+            f" got {version!r} (is this a futures file of `rap synth`?)"
         )
-    k = int(meta[b"num_resamples"])
+    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
+    if missing:
+        raise FuturesFileError(f"{file}: missing column(s) {missing}")
     steps = WOMD_NUM_FUTURE_STEPS
+    futures = column_to_numpy(table.column("futures_xy_m")).astype(np.float64)
+    decisions = column_to_numpy(table.column("decisions")).astype(np.int8)
     n = table.num_rows
-    dec = table.column("decisions").combine_chunks().storage.flatten().to_numpy()
-    xy = table.column("futures_xy_m").combine_chunks().storage.flatten().to_numpy()
-    dec = dec.reshape(n, k)
-    xy = xy.reshape(n, k, steps, 2)
+    if futures.ndim != 4 or futures.shape[2:] != (steps, 2):
+        raise FuturesFileError(
+            f"{file}: futures_xy_m must be (K, {steps}, 2) per row, got {futures.shape[1:]}"
+        )
+    if n == 0 or futures.shape[1] == 0:
+        raise FuturesFileError(f"{file}: no futures (rows {n}, K {futures.shape[1]})")
+    if decisions.shape != futures.shape[:2]:
+        raise FuturesFileError(
+            f"{file}: decisions {decisions.shape[1:]} and futures_xy_m {futures.shape[1:2]} "
+            "disagree on K"
+        )
+    if not np.isfinite(futures).all():
+        raise FuturesFileError(f"{file}: futures_xy_m holds non-finite values")
     ids = table.column("scenario_id").to_pylist()
     tracks = table.column("track_id").to_pylist()
-    outcomes = table.column("outcomes").to_pylist()
-    probs = table.column("outcome_probs").to_pylist()
-    return {
-        (ids[i], int(tracks[i])): FutureSet(
-            decisions=dec[i],
-            futures_xy_m=xy[i],
-            outcomes=tuple(outcomes[i]),
-            outcome_probs=np.asarray(probs[i], dtype=np.float64),
+    egos = table.column("ego_track_id").to_pylist()
+    names = table.column_names
+    outcomes = table.column("outcomes").to_pylist() if "outcomes" in names else [None] * n
+    probs = table.column("outcome_probs").to_pylist() if "outcome_probs" in names else [None] * n
+    out: dict[tuple[str, int], FutureSet] = {}
+    for i in range(n):
+        key = (str(ids[i]), int(tracks[i]))
+        if key in out:
+            raise FuturesFileError(f"{file}: row {i} repeats scene {key[0]} track {key[1]}")
+        out[key] = FutureSet(
+            decisions=decisions[i],
+            futures_xy_m=futures[i],
+            outcomes=tuple(outcomes[i] or ()),
+            outcome_probs=np.asarray(probs[i] or (), dtype=np.float64),
+            ego_track_id=int(egos[i]),
         )
-        for i in range(n)
-    }
+    return out

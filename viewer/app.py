@@ -68,15 +68,12 @@ def load_futures(sources: ViewerSources) -> dict[tuple[str, int], Any] | None:
     """Read the `--futures` file (re-simulated futures per scene), or None when not given.
 
     Raises:
-        ValueError: naming --futures when this build has no reader or the file is unreadable.
+        ValueError: naming --futures when the file is unreadable.
     """
     if sources.futures_file is None:
         return None
-    try:
-        from synth.futures import read_futures  # type: ignore[import-not-found,unused-ignore]
-    except ImportError as exc:
-        raise ValueError(f"--futures: this build has no futures reader (synth.futures: {exc})"
-                         ) from exc
+    from synth.futures import read_futures
+
     try:
         return dict(read_futures(sources.futures_file))
     except (OSError, ValueError, KeyError) as exc:

@@ -7,50 +7,22 @@ scene, `futures_xy_m (K, 80, 2)` in world coordinates, see docs/womd-eval.md), j
 loader batches on (scenario_id, track id of agent row 0) and maps the futures into each
 sample's batch frame, where the forecaster's cost is computed.
 
-It is a small reader of its own, written against the documented schema while `synth`'s reader
-(synth/futures.py) is not on this branch; both read the same columns.
+The file itself is read and checked by `synth.futures.read_futures`, the format's one reader.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
 
 import numpy as np
 
 from preprocess.data.loader import PREDICTED_ROW, SampleBatch
 from preprocess.womd.scenario import WOMD_NUM_FUTURE_STEPS
+from synth.futures import FutureSet, FuturesFileError
+from synth.futures import read_futures as read_future_sets
 
-FUTURES_VERSION: Final[bytes] = b"1"
-META_VERSION: Final[bytes] = b"rap_futures_version"
-REQUIRED_COLUMNS: Final[tuple[str, ...]] = (
-    "scenario_id", "track_id", "ego_track_id", "decisions", "futures_xy_m",
-)  # fmt: skip
-
-
-class FuturesFileError(ValueError):
-    """A futures file that cannot be used (message names the file and what is wrong)."""
-
-
-@dataclass(frozen=True)
-class FutureSet:
-    """The re-simulated futures of one scene's predicted agent.
-
-    Attributes:
-        futures_xy_m: (K, 80, 2) float64 world positions at steps 11..90.
-        decisions: (K,) int8 outcome index of each re-simulation.
-        outcomes: names of the outcomes (empty when the file has none).
-        outcome_probs: stated probability of each outcome (empty when absent).
-        ego_track_id: track id of the ego of that scene.
-    """
-
-    futures_xy_m: np.ndarray
-    decisions: np.ndarray
-    outcomes: tuple[str, ...] = ()
-    outcome_probs: tuple[float, ...] = ()
-    ego_track_id: int = -1
-
+__all__ = ["FuturesFileError", "FutureSet", "FuturesIndex", "join_truth", "read_futures"]
 
 @dataclass
 class FuturesIndex:
@@ -66,80 +38,14 @@ class FuturesIndex:
 
 
 def read_futures(path: str | Path) -> FuturesIndex:
-    """Read and check a futures file.
-
-    Args:
-        path: the `futures.parquet` file.
-
-    Returns:
-        The future sets by (scenario_id, track_id).
+    """Read and check a futures file with `synth.futures.read_futures` (the one reader).
 
     Raises:
-        FuturesFileError: missing file, not Parquet, another version, a missing column,
-            futures not of shape (K, 80, 2) or K differing between rows; the message names
-            the file.
+        FuturesFileError: the file cannot be used; the message names it.
     """
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from preprocess.shards.schema import column_to_numpy
-
-    file = Path(path)
-    if not file.is_file():
-        raise FuturesFileError(f"{file}: futures file not found")
-    try:
-        table = pq.read_table(file)
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise FuturesFileError(f"{file}: not a readable Parquet file ({exc})") from exc
-    meta = table.schema.metadata or {}
-    version = meta.get(META_VERSION)
-    if version != FUTURES_VERSION:
-        raise FuturesFileError(
-            f"{file}: expected {META_VERSION.decode()} = {FUTURES_VERSION.decode()} in the "
-            f"schema metadata, got {version!r} (is this a futures file of `rap synth`?)"
-        )
-    missing = [c for c in REQUIRED_COLUMNS if c not in table.column_names]
-    if missing:
-        raise FuturesFileError(f"{file}: missing column(s) {missing}")
-    futures = column_to_numpy(table.column("futures_xy_m")).astype(np.float64)
-    decisions = column_to_numpy(table.column("decisions")).astype(np.int8)
-    n = table.num_rows
-    if futures.ndim != 4 or futures.shape[2:] != (WOMD_NUM_FUTURE_STEPS, 2):
-        raise FuturesFileError(
-            f"{file}: futures_xy_m must be (K, {WOMD_NUM_FUTURE_STEPS}, 2) per row, got "
-            f"{futures.shape[1:]}"
-        )
-    if n == 0 or futures.shape[1] == 0:
-        raise FuturesFileError(f"{file}: no futures (rows {n}, K {futures.shape[1]})")
-    if decisions.shape != futures.shape[:2]:
-        raise FuturesFileError(
-            f"{file}: decisions {decisions.shape[1:]} and futures_xy_m {futures.shape[1:2]} "
-            "disagree on K"
-        )
-    if not np.isfinite(futures).all():
-        raise FuturesFileError(f"{file}: futures_xy_m holds non-finite values")
-    ids = table.column("scenario_id").to_pylist()
-    tracks = table.column("track_id").to_pylist()
-    egos = table.column("ego_track_id").to_pylist()
-    outcomes = table.column("outcomes").to_pylist() if "outcomes" in table.column_names else None
-    probs = (
-        table.column("outcome_probs").to_pylist()
-        if "outcome_probs" in table.column_names
-        else None
-    )
-    index = FuturesIndex(path=file, num_resamples=int(futures.shape[1]))
-    for i in range(n):
-        key = (str(ids[i]), int(tracks[i]))
-        if key in index.sets:
-            raise FuturesFileError(f"{file}: row {i} repeats scene {key[0]} track {key[1]}")
-        index.sets[key] = FutureSet(
-            futures_xy_m=futures[i],
-            decisions=decisions[i],
-            outcomes=tuple(outcomes[i] or ()) if outcomes is not None else (),
-            outcome_probs=tuple(probs[i] or ()) if probs is not None else (),
-            ego_track_id=int(egos[i]),
-        )
-    return index
+    sets = read_future_sets(path)
+    k = next(iter(sets.values())).futures_xy_m.shape[0]
+    return FuturesIndex(path=Path(path), num_resamples=int(k), sets=sets)
 
 
 def world_to_batch_frame(batch: SampleBatch, points_xy_m: np.ndarray) -> np.ndarray:

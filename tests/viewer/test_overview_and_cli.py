@@ -99,15 +99,13 @@ def test_importing_the_app_loads_no_viewer_libraries() -> None:
     assert out.stdout.strip() == ""
 
 
-def test_futures_without_a_reader_is_explained(shards_dir: Path, tmp_path: Path,
-                                               monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_bad_futures_file_is_explained(shards_dir: Path, tmp_path: Path) -> None:
     from viewer.app import load_futures
 
     futures = tmp_path / "futures.parquet"
-    futures.write_bytes(b"")
+    futures.write_bytes(b"not parquet")
     sources = ViewerSources.from_options(shards_dir)
     sources = ViewerSources(sources.shards_dir, sources.shard_files, (), futures)
-    monkeypatch.setitem(sys.modules, "synth.futures", None)  # import fails, as without synth
-    with pytest.raises(ValueError, match=r"^--futures: this build has no futures reader"):
+    with pytest.raises(ValueError, match=r"^--futures .*futures.parquet: unreadable .*Parquet"):
         load_futures(sources)
     assert load_futures(ViewerSources(sources.shards_dir, sources.shard_files)) is None
