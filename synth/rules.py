@@ -11,8 +11,9 @@ from typing import Final
 
 import numpy as np
 
-from synth.motion import Controls, SimState
+from synth.motion import DT_S, Controls, SimState
 from synth.paths import Path, crossing
+from synth.scene import CURRENT
 
 # Gap acceptance (DESIGN.md section 3b): HCM base critical headways, two-way stop control.
 HCM_LEFT_FROM_MAJOR_S: Final[float] = 4.1
@@ -135,3 +136,48 @@ def redraw_speed(
         return
     factor = rng.uniform(1.0 - spread, 1.0 + spread, size=(state.batch, len(agents)))
     state.v_des_mps[:, agents] = state.v_des_mps[:, agents] * factor
+
+
+def first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
+    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
+    reached = s_m >= at_m
+    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
+
+
+def reaches_first(s_m: np.ndarray, a: int, b: int, c: Conflict) -> np.ndarray:
+    """(B,) int8 1 where agent `a` reaches conflict `c` before agent `b` does.
+
+    Args:
+        s_m: (B, N, T) arc lengths of a rollout.
+        a: agent on path a of `c`.
+        b: agent on path b of `c`.
+        c: the conflict of a's path with b's.
+    """
+    return (first_pass(s_m[:, a], c.s_a_m) < first_pass(s_m[:, b], c.s_b_m)).astype(np.int8)
+
+
+def release_after_gap(
+    state: SimState,
+    now_s: float,
+    ego: int,
+    others: list[int],
+    conflicts: list[Conflict],
+    gap_s: float,
+) -> np.ndarray:
+    """(B,) True where a waiting agent (path a of `conflicts`) may go at time `now_s`.
+
+    "go" (mem decision 1) releases it a reaction time after the current step; "yield" once
+    the ego (`others[0]`, conflicts[0]) has cleared the conflict, a reaction time later and
+    when every later agent of `others` has passed its conflict or is at least `gap_s` away.
+    Updates mem "clear_t" (when the ego cleared); reads "decision" and "react_s".
+    """
+    mem = state.mem
+    go = mem["decision"] == 1
+    ego_clear = passed(state, ego, conflicts[0].clear_b_m)
+    clear_t = mem["clear_t"]
+    mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now_s, clear_t)
+    start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
+    gap_ok = np.ones(state.batch, dtype=bool)
+    for agent, c in zip(others[1:], conflicts[1:], strict=True):
+        gap_ok &= passed(state, agent, c.clear_b_m) | (time_to(state, agent, c.s_b_m) >= gap_s)
+    return (now_s >= start) & (go | gap_ok)

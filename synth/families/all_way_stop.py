@@ -41,12 +41,6 @@ OUTCOMES = ("second", "first")
 SPREAD_S = 0.7
 
 
-def _first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
-    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
-    reached = s_m >= at_m
-    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
-
-
 @dataclass
 class AllWayStopController:
     """Rules of the all-way stop (see the module docstring)."""

@@ -38,7 +38,9 @@ from synth.rules import (
     hold,
     logistic,
     passed,
+    reaches_first,
     redraw_speed,
+    release_after_gap,
     time_to,
 )
 from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
@@ -46,12 +48,6 @@ from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
 NAME = "left_turn"
 OUTCOMES = ("yield", "go")
 SPREAD_S = 0.6
-
-
-def _first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
-    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
-    reached = s_m >= at_m
-    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
 
 
 @dataclass
@@ -76,11 +72,7 @@ class LeftTurnController:
 
     def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
         """Return (B,) 1 (go) where the turner reaches the conflict point before the ego."""
-        c = self.conflicts[0]
-        return (
-            _first_pass(roll.s_m[:, self.turner], c.s_a_m)
-            < _first_pass(roll.s_m[:, self.ego], c.s_b_m)
-        ).astype(np.int8)
+        return reaches_first(roll.s_m, self.turner, self.ego, self.conflicts[0])
 
     def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
         """Draw go/yield, the reaction time and the future desired speeds."""
@@ -103,18 +95,10 @@ class LeftTurnController:
         now = t * DT_S
         mem = state.mem
         if not mem["released"].all():
-            go = mem["decision"] == 1
-            ego_clear = passed(state, self.ego, self.conflicts[0].clear_b_m)
-            clear_t = mem["clear_t"]
-            mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now, clear_t)
-            start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
             # After the ego (yield), the rest of the oncoming queue must leave a critical gap.
-            gap_ok = np.ones(state.batch, dtype=bool)
-            for agent, c in zip(self.oncoming[1:], self.conflicts[1:], strict=True):
-                gap_ok &= passed(state, agent, c.clear_b_m) | (
-                    time_to(state, agent, c.s_b_m) >= HCM_LEFT_FROM_MAJOR_S
-                )
-            mem["released"] |= (now >= start) & (go | gap_ok)
+            mem["released"] |= release_after_gap(
+                state, now, self.ego, self.oncoming, self.conflicts, HCM_LEFT_FROM_MAJOR_S
+            )
             hold(controls, state, self.turner, self.stop_s_m, lt, ~mem["released"])
         # Oncoming agents yield to a released turner that has not cleared their path.
         if not mem.get("all_clear", np.zeros(1, dtype=bool)).all():

@@ -32,7 +32,16 @@ from synth.neighbours import (
     walker,
 )
 from synth.paths import Path, line
-from synth.rules import Conflict, conflict, hold, logistic, passed, time_to
+from synth.rules import (
+    Conflict,
+    conflict,
+    hold,
+    logistic,
+    passed,
+    reaches_first,
+    release_after_gap,
+    time_to,
+)
 from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
 
 NAME = "pedestrian"
@@ -45,12 +54,6 @@ FAST_MPS = (1.6, 2.0)
 def critical_gap_s(lane_width_m: float, walk_mps: float) -> float:
     """t_c: time to clear the ego's lane at the walking speed, plus a 2 s margin."""
     return (lane_width_m + 0.8) / walk_mps + 2.0
-
-
-def _first_pass(s_m: np.ndarray, at_m: float) -> np.ndarray:
-    """(B,) first step at which arc lengths (B, T) reach `at_m` (T if never)."""
-    reached = s_m >= at_m
-    return np.where(reached.any(axis=1), reached.argmax(axis=1), s_m.shape[1])
 
 
 @dataclass
@@ -74,11 +77,7 @@ class PedestrianController:
 
     def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
         """(B,) 1 (cross) when the pedestrian reaches the ego's lane before the ego does."""
-        c = self.conflicts[0]
-        return (
-            _first_pass(roll.s_m[:, self.ped], c.s_a_m)
-            < _first_pass(roll.s_m[:, self.ego], c.s_b_m)
-        ).astype(np.int8)
+        return reaches_first(roll.s_m, self.ped, self.ego, self.conflicts[0])
 
     def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
         """Draw cross/wait, the reaction time and the crossing speed."""
@@ -99,17 +98,9 @@ class PedestrianController:
         mem = state.mem
         now = t * DT_S
         if not mem["released"].all():
-            go = mem["decision"] == 1
-            ego_clear = passed(state, self.ego, self.conflicts[0].clear_b_m)
-            clear_t = mem["clear_t"]
-            mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now, clear_t)
-            start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
-            gap_ok = np.ones(state.batch, dtype=bool)
-            for agent, c in zip(self.vehicles[1:], self.conflicts[1:], strict=True):
-                gap_ok &= passed(state, agent, c.clear_b_m) | (
-                    time_to(state, agent, c.s_b_m) >= self.t_c_s
-                )
-            mem["released"] |= (now >= start) & (go | gap_ok)
+            mem["released"] |= release_after_gap(
+                state, now, self.ego, self.vehicles, self.conflicts, self.t_c_s
+            )
             hold(controls, state, self.ped, self.kerb_s_m, ped_len, ~mem["released"])
         released = mem["released"]
         if released.any() and not mem.get("crossed", np.zeros(1, dtype=bool)).all():
