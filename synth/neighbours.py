@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from preprocess.womd.scenario import ObjectType
@@ -16,6 +18,9 @@ from synth.scene import (
     AgentSpec,
     driver_idm,
 )
+
+if TYPE_CHECKING:  # layouts builds roads; neighbours only walks along them
+    from synth.layouts import Corridor
 
 
 def car_size(rng: np.random.Generator) -> tuple[float, float, float]:
@@ -174,3 +179,31 @@ def free_walk_line(
     shift = float(free[int(rng.integers(0, len(free)))])
     taken.append(shift)
     return shift
+
+
+def sidewalk_walkers(
+    rng: np.random.Generator,
+    road: Corridor,
+    agents: list[AgentSpec],
+    extra_high: int,
+    right_edge_m: float,
+    kerb_gap_m: float,
+) -> None:
+    """Append 2 to `extra_high` - 1 walkers (up to 7 agents in all) along a corridor's sidewalks.
+
+    Each walks a free sidewalk line (see `free_walk_line`), `kerb_gap_m` outside the road
+    (right of `right_edge_m`, or left of the reference line), either way along it.
+    """
+    used: dict[object, list[float]] = {}
+    target = len(agents) + int(rng.integers(2, extra_high))
+    for _ in range(12):
+        if len(agents) >= max(target, 7):
+            break
+        right = bool(rng.random() < 0.5)
+        shift = free_walk_line(rng, used, right)
+        if shift is None:
+            continue
+        lat = right_edge_m + kerb_gap_m + shift if right else -kerb_gap_m - shift
+        pts = road.centre(lat)[5:-5]
+        path = Path.from_points(pts if rng.random() < 0.5 else pts[::-1])
+        agents.append(walker(rng, path, float(rng.uniform(0.0, path.length_m - 20.0))))

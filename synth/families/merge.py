@@ -23,14 +23,12 @@ from preprocess.womd.scenario import MapType
 from synth.layouts import build_corridor
 from synth.motion import DT_S, Controls, SimState
 from synth.neighbours import (
-    free_walk_line,
     pick_tracks_to_predict,
     queue_behind,
     sensor_range,
+    sidewalk_walkers,
     vehicle,
-    walker,
 )
-from synth.paths import Path
 from synth.rules import hold, logistic
 from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
 
@@ -184,19 +182,7 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         v = float(rng.uniform(9.0, 14.0))
         agents.append(vehicle(rng, paths[lane], float(rng.uniform(0.0, 80.0)), v, v))
         queue_behind(agents, rng, len(agents) - 1, int(rng.integers(0, 3)), cyclist_prob=0.0)
-    used: dict[object, list[float]] = {}
-    target = len(agents) + int(rng.integers(2, 5))
-    for _ in range(12):
-        if len(agents) >= max(target, 7):
-            break
-        right = bool(rng.random() < 0.5)
-        shift = free_walk_line(rng, used, right)
-        if shift is None:
-            continue
-        lat = lanes * w + 2.5 + shift if right else -2.5 - shift
-        pts = road.centre(lat)[5:-5]
-        path = Path.from_points(pts if rng.random() < 0.5 else pts[::-1])
-        agents.append(walker(rng, path, float(rng.uniform(0.0, path.length_m - 20.0))))
+    sidewalk_walkers(rng, road, agents, 5, lanes * w, 2.5)
     for spec in agents[2:]:
         sensor_range(rng, spec)
     controller = MergeController(

@@ -24,10 +24,10 @@ from preprocess.womd.scenario import MapType
 from synth.layouts import build_corridor
 from synth.motion import DT_S, Controls, SimState
 from synth.neighbours import (
-    free_walk_line,
     pick_tracks_to_predict,
     queue_behind,
     sensor_range,
+    sidewalk_walkers,
     vehicle,
     walker,
 )
@@ -198,19 +198,7 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         assert c is not None
         conflicts.append(c)
     # Walkers along both sidewalks, away from the crossing pedestrian's line.
-    used: dict[object, list[float]] = {}
-    target = len(agents) + int(rng.integers(2, 6))
-    for _ in range(12):
-        if len(agents) >= max(target, 7):
-            break
-        right = bool(rng.random() < 0.5)
-        shift = free_walk_line(rng, used, right)
-        if shift is None:
-            continue
-        lat = edge + 3.0 + shift if right else -3.0 - shift
-        pts = road.centre(lat)[5:-5]
-        path = Path.from_points(pts if rng.random() < 0.5 else pts[::-1])
-        agents.append(walker(rng, path, float(rng.uniform(0.0, path.length_m - 20.0))))
+    sidewalk_walkers(rng, road, agents, 6, edge, 3.0)
     for spec in agents[2:]:
         sensor_range(rng, spec)
     controller = PedestrianController(
