@@ -64,10 +64,30 @@ def scene_episodes(
         The episodes (robot_past / robot_future are the reference trajectory).
     """
     cfg = config if config is not None else SimConfig()
-    gen = torch.Generator().manual_seed(seed)
     x, y = scene_start_m(scene, cfg)
-    start = torch.tensor([[x, y]], dtype=torch.float64).expand(n, 2)
-    heading = torch.full((n,), SCENE_HEADING_RAD, dtype=torch.float64)
+    return episodes_from(x, y, SCENE_HEADING_RAD, n, seed, cfg)
+
+
+def episodes_from(
+    x_m: float, y_m: float, heading_rad: float, n: int, seed: int, config: SimConfig
+) -> DidacticData:
+    """N episodes of a pedestrian starting at (x_m, y_m) with `heading_rad`, random pace.
+
+    Args:
+        x_m: pedestrian start x.
+        y_m: pedestrian start y.
+        heading_rad: pedestrian heading.
+        n: number of episodes.
+        seed: seed of the torch generator.
+        config: simulator parameters.
+
+    Returns:
+        The episodes (robot_past / robot_future are the reference trajectory).
+    """
+    cfg = config
+    gen = torch.Generator().manual_seed(seed)
+    start = torch.tensor([[x_m, y_m]], dtype=torch.float64).expand(n, 2)
+    heading = torch.full((n,), heading_rad, dtype=torch.float64)
     peds = sample_pedestrians(start, heading, cfg, gen)
     ref = reference_trajectory(cfg).unsqueeze(0).expand(n, -1, -1)
     p = cfg.num_past

@@ -162,35 +162,20 @@ class DidacticViewer:
     def episodes(self, request: DidacticRequest) -> Any:
         """Simulate episodes from the request's start (the first is the observed one).
 
-        Like `sim.scenes.scene_episodes`, but from any start and heading.
+        `sim.scenes.episodes_from` (what `scene_episodes` uses), from any start and heading.
 
         Returns:
             `DidacticData` of `truth_samples` episodes, robot on its reference.
         """
-        import torch
+        from sim.scenes import episodes_from
 
-        from sim.dataset import DidacticData
-        from sim.pedestrian import sample_pedestrians
-        from sim.robot import reference_trajectory
-
-        cfg, n = self.sim_config, self.truth_samples
-        gen = torch.Generator().manual_seed(request.seed)
-        start = torch.tensor([[request.start_x_m, request.start_y_m]],
-                             dtype=torch.float64).expand(n, 2)
-        heading = torch.full((n,), math.radians(request.heading_deg), dtype=torch.float64)
-        peds = sample_pedestrians(start, heading, cfg, gen)
-        ref = reference_trajectory(cfg).unsqueeze(0).expand(n, -1, -1)
-        p = cfg.num_past
-        return DidacticData(
-            agent_past=peds.positions_m[:, :p].contiguous(),
-            agent_future=peds.positions_m[:, p:].contiguous(),
-            robot_past=ref[:, :p].contiguous(),
-            robot_future=ref[:, p:].contiguous(),
-            agent_is_fast_type=peds.is_fast_type,
-            agent_is_fast=peds.is_fast,
-            agent_heading=peds.heading_rad,
-            agent_start=start.to(torch.float32).contiguous(),
-            agent_clean_now=peds.clean_positions_m[:, p - 1].contiguous(),
+        return episodes_from(
+            request.start_x_m,
+            request.start_y_m,
+            math.radians(request.heading_deg),
+            self.truth_samples,
+            request.seed,
+            self.sim_config,
         )
 
     def render(self, request: DidacticRequest) -> DidacticView:
