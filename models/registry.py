@@ -23,11 +23,12 @@ How a family registers
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 _MODELS_DIR = Path(__file__).resolve().parent
 
@@ -50,6 +51,28 @@ class UnsupportedOption(OptionError):
     def __init__(self, option: str, family: str, why: str = "") -> None:
         super().__init__(option, f"{option} is not used by the {family!r} family" +
                          (f" ({why})" if why else ""))
+
+
+_Preset = TypeVar("_Preset")
+
+
+def with_options(preset: _Preset, section: str, values: dict[str, tuple[Any, str]]) -> _Preset:
+    """Copy of ``preset`` with ``values`` (field -> (value or None, option)) set in ``section``.
+
+    What every family does with ``--epochs`` and the like: None leaves the preset's value.
+
+    Raises:
+        OptionError: naming the option whose value the section's validation refuses.
+    """
+    for name, (value, option) in values.items():
+        if value is None:
+            continue
+        try:
+            sub = dataclasses.replace(getattr(preset, section), **{name: value})
+        except ValueError as exc:
+            raise OptionError(option, str(exc)) from exc
+        preset = dataclasses.replace(preset, **{section: sub})  # type: ignore[type-var]
+    return preset
 
 
 @dataclass(frozen=True)

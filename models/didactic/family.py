@@ -7,7 +7,6 @@ data) are refused by name.
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -15,11 +14,11 @@ from models.didactic.config import DidacticPreset
 from models.registry import (
     EvalRequest,
     EvalSummary,
-    OptionError,
     TrainBiaserRequest,
     TrainCVAERequest,
     TrainSummary,
     UnsupportedOption,
+    with_options,
 )
 
 _NO_DATA = "the didactic family trains on the simulator's cached splits (preset 'data')"
@@ -31,24 +30,6 @@ def _refuse(request: Any, options: dict[str, str]) -> None:
         value = getattr(request, name)
         if value not in (None, False, ()):
             raise UnsupportedOption("--" + name.replace("_", "-"), "didactic", why)
-
-
-def _with(preset: DidacticPreset, section: str,
-          values: dict[str, tuple[Any, str]]) -> DidacticPreset:
-    """Copy of ``preset`` with ``values`` (field -> (value or None, option)) set in ``section``.
-
-    Raises:
-        OptionError: naming the option whose value the section's validation refuses.
-    """
-    for name, (value, option) in values.items():
-        if value is None:
-            continue
-        try:
-            sub = dataclasses.replace(getattr(preset, section), **{name: value})
-        except ValueError as exc:
-            raise OptionError(option, str(exc)) from exc
-        preset = dataclasses.replace(preset, **{section: sub})
-    return preset
 
 
 class DidacticFamily:
@@ -68,7 +49,7 @@ class DidacticFamily:
         from models.didactic.train_cvae import train_cvae
 
         _refuse(request, {"data": _NO_DATA, "val_data": _NO_DATA})
-        resolved = _with(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
+        resolved = with_options(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
         result = train_cvae(resolved, request.out, resume=request.resume,
                             progress=request.progress)
         return TrainSummary(result.best_epoch, "val minFDE", result.best_value,
@@ -81,7 +62,7 @@ class DidacticFamily:
         _refuse(request, {"data": _NO_DATA, "val_data": _NO_DATA,
                           "condition_on_ego_plan": "its biased encoder always conditions on "
                                                    "the robot's future"})
-        resolved = _with(preset, "biaser", {"epochs": (request.epochs, "--epochs")})
+        resolved = with_options(preset, "biaser", {"epochs": (request.epochs, "--epochs")})
         result = train_biaser(resolved, request.cvae, request.out, resume=request.resume,
                               progress=request.progress)
         return TrainSummary(result.best_epoch, "val risk |error|", result.best_value,
@@ -94,7 +75,7 @@ class DidacticFamily:
         _refuse(request, {"data": _NO_DATA, "futures": "the simulator has no re-simulated "
                                                        "futures file",
                           "plot": "use `rap plot risk-vs-samples`"})
-        resolved = _with(preset, "eval", {
+        resolved = with_options(preset, "eval", {
             "val_size": (request.val_size, "--val-size"),
             "reference_samples": (request.reference_samples, "--reference-samples"),
             "sigmas": (tuple(request.sigmas) or None, "--sigma")})

@@ -6,7 +6,6 @@ WOMD trains on shard folders, so ``--data`` and ``--val-data`` are required here
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ from models.registry import (
     TrainBiaserRequest,
     TrainCVAERequest,
     TrainSummary,
+    with_options,
 )
 from models.training.checkpoint import CheckpointError
 from models.training.trainer import NonFiniteLossError
@@ -46,23 +46,6 @@ def _stopped(exc: Exception) -> CheckpointError:
     return CheckpointError(f"training stopped: {exc}")
 
 
-def _with(preset: WomdPreset, section: str, values: dict[str, tuple[Any, str]]) -> WomdPreset:
-    """Copy of ``preset`` with ``values`` (field -> (value or None, option)) set in ``section``.
-
-    Raises:
-        OptionError: naming the option whose value the section's validation refuses.
-    """
-    for name, (value, option) in values.items():
-        if value is None:
-            continue
-        try:
-            sub = dataclasses.replace(getattr(preset, section), **{name: value})
-        except ValueError as exc:
-            raise OptionError(option, str(exc)) from exc
-        preset = dataclasses.replace(preset, **{section: sub})
-    return preset
-
-
 class WomdFamily:
     """The MCG-based WOMD CVAE + biased encoder (paper section 5.4)."""
 
@@ -81,7 +64,7 @@ class WomdFamily:
 
         data = _require(request.data, "--data")
         val = _require(request.val_data, "--val-data")
-        resolved = _with(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
+        resolved = with_options(preset, "cvae", {"epochs": (request.epochs, "--epochs")})
         try:
             result = train_womd_cvae(resolved, data, val, request.out, resume=request.resume,
                                      progress=request.progress)
@@ -96,7 +79,7 @@ class WomdFamily:
 
         data = _require(request.data, "--data")
         val = _require(request.val_data, "--val-data") if request.val_data is not None else data
-        resolved = _with(preset, "biaser", {
+        resolved = with_options(preset, "biaser", {
             "epochs": (request.epochs, "--epochs"),
             "condition_on_ego_plan": (True if request.condition_on_ego_plan else None,
                                       "--condition-on-ego-plan")})
