@@ -156,6 +156,21 @@ def reaches_first(s_m: np.ndarray, a: int, b: int, c: Conflict) -> np.ndarray:
     return (first_pass(s_m[:, a], c.s_a_m) < first_pass(s_m[:, b], c.s_b_m)).astype(np.int8)
 
 
+def draw_gap_decision(
+    state: SimState, rng: np.random.Generator, p_go: float, react_s: tuple[float, float]
+) -> None:
+    """Draw go (1) / yield (0) with P(go) `p_go` and a U(`react_s`) reaction time per rollout.
+
+    Sets mem "decision" and "react_s", and resets "released" and "clear_t", the state that
+    `release_after_gap` reads and updates.
+    """
+    b = state.batch
+    state.mem["decision"] = (rng.random(b) < p_go).astype(np.int8)
+    state.mem["react_s"] = rng.uniform(react_s[0], react_s[1], b)
+    state.mem["released"] = np.zeros(b, dtype=bool)
+    state.mem["clear_t"] = np.full(b, np.inf)
+
+
 def release_after_gap(
     state: SimState,
     now_s: float,

@@ -35,6 +35,7 @@ from synth.rules import (
     HCM_LEFT_FROM_MAJOR_S,
     Conflict,
     conflict,
+    draw_gap_decision,
     hold,
     logistic,
     passed,
@@ -76,13 +77,8 @@ class LeftTurnController:
 
     def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
         """Draw go/yield, the reaction time and the future desired speeds."""
-        p_go = self.probabilities(plan, state)[1]
-        b = state.batch
-        state.mem["decision"] = (rng.random(b) < p_go).astype(np.int8)
-        state.mem["react_s"] = rng.uniform(0.2, 1.0, b)
-        state.mem["released"] = np.zeros(b, dtype=bool)
-        state.mem["clear_t"] = np.full(b, np.inf)
-        state.mem["all_clear"] = np.zeros(b, dtype=bool)
+        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.2, 1.0))
+        state.mem["all_clear"] = np.zeros(state.batch, dtype=bool)
         redraw_speed(state, rng, [self.turner])
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:

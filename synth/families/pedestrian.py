@@ -35,6 +35,7 @@ from synth.paths import Path, line
 from synth.rules import (
     Conflict,
     conflict,
+    draw_gap_decision,
     hold,
     logistic,
     passed,
@@ -81,13 +82,8 @@ class PedestrianController:
 
     def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
         """Draw cross/wait, the reaction time and the crossing speed."""
-        p = self.probabilities(plan, state)[1]
-        b = state.batch
-        state.mem["decision"] = (rng.random(b) < p).astype(np.int8)
-        state.mem["react_s"] = rng.uniform(0.3, 1.5, b)
-        state.mem["released"] = np.zeros(b, dtype=bool)
-        state.mem["clear_t"] = np.full(b, np.inf)
-        state.v_des_mps[:, self.ped] = self.walk_mps * rng.uniform(0.9, 1.1, b)
+        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.3, 1.5))
+        state.v_des_mps[:, self.ped] = self.walk_mps * rng.uniform(0.9, 1.1, state.batch)
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Hold and release the pedestrian; make vehicles yield to a crossing one."""
