@@ -92,10 +92,19 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
 
 
 def _alive(pid: int) -> bool:
+    """Whether `pid` is a running process (a zombie is not: it can write nothing).
+
+    A killed worker whose parent died too is re-parented to the container's init, which may
+    reap it late or never; `kill(pid, 0)` still succeeds on such a zombie, so /proc is asked.
+    """
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
         return True
-    return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return True  # no /proc (not Linux): trust kill()
+    return stat.rsplit(")", 1)[-1].split()[:1] not in (["Z"], ["X"])
