@@ -147,3 +147,37 @@ def test_true_cvar_from_re_simulated_futures(sources: ViewerSources) -> None:
     swapped = viewer.render(WomdRequest(SHARD, 0, swapped=True))
     assert "No re-simulated futures" in swapped.message
     assert not any(k.startswith("true CVaR") for k in swapped.numbers)
+
+
+def test_true_cvar_from_a_real_rap_synth_futures_file(tmp_path: Path) -> None:
+    """`rap view --futures` on a file `rap synth generate --resample` wrote (no stand-in)."""
+    from preprocess.pipeline import run_preprocess
+    from synth.generate import SynthConfig, run_generate
+    from viewer.app import load_futures
+
+    k = 4
+    run_generate(SynthConfig(scenes=2, seed=5, resample=k), tmp_path / "raw", show_progress=False)
+    summary = run_preprocess([tmp_path / "raw"], tmp_path / "shards", show_progress=False)
+    assert summary.exit_code == 0
+    plain = ViewerSources.from_options(tmp_path / "shards")  # --futures needs a --cvae there
+    sources = ViewerSources(plain.shards_dir, plain.shard_files, (),
+                            tmp_path / "raw" / "futures.parquet")
+    futures = load_futures(sources)
+    assert futures is not None and len(futures) == 2
+    shard = sources.shard_files[0].name
+    batch = read_sample(sources.shard(shard), 0)
+    known = futures[(batch.scenario_id[0], int(batch.agent_track_ids[0, 0]))]
+    # The re-simulations share the recorded past, so each starts where the agent is.
+    local = np.stack([
+        np.stack([np.cos(-batch.frame_yaw_rad[0]), -np.sin(-batch.frame_yaw_rad[0])]),
+        np.stack([np.sin(-batch.frame_yaw_rad[0]), np.cos(-batch.frame_yaw_rad[0])]),
+    ]) @ (known.futures_xy_m - batch.frame_origin_xy_m[0]).reshape(-1, 2).T
+    local = local.T.reshape(k, 80, 2)
+    current = batch.agent_states[0, 0, 10, :2]
+    assert np.linalg.norm(local[:, 0] - current, axis=-1).max() < 5.0
+    stub = StubForecaster()
+    view = WomdViewer(sources, stub, futures=futures).render(WomdRequest(shard, 0, sigma=0.5))
+    expected = cvar(stub.cost(batch.to("cpu"), torch.from_numpy(local.astype(np.float32))[None])[0],
+                    0.5)
+    assert view.numbers[f"true CVaR at sigma 0.5 ({k} re-simulated futures)"] == pytest.approx(
+        float(expected), rel=1e-4, abs=1e-6)
