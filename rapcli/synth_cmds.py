@@ -6,6 +6,7 @@ the commands so that `rap --help` stays fast.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -22,7 +23,9 @@ app.add_typer(synth_app, name="synth")
 
 
 def _fail(exc: Exception) -> None:
-    typer.echo(f"error: {exc}", err=True)
+    # Config checks name their field (SynthConfig.scenes); on the command line that is --scenes.
+    text = re.sub(r"SynthConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), str(exc))
+    typer.echo(f"error: {text}", err=True)
     raise typer.Exit(2) from None
 
 

@@ -154,4 +154,5 @@ def test_cli_generate_and_bad_option(tmp_path: Path) -> None:
     assert {r["family"] for r in read_labels(tmp_path)} == {"cut_in"}
     bad = runner.invoke(app, ["synth", "generate", "--out", str(tmp_path), "--scenes", "0"])
     assert bad.exit_code == 2
-    assert "SynthConfig.scenes" in bad.output
+    assert "error: --scenes must be a positive integer" in bad.output
+    assert "Traceback" not in bad.output
