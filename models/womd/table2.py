@@ -10,7 +10,8 @@ sigma. Columns, each a mean +- standard error over the evaluated agents:
 With re-simulated futures (`--futures`), the truth columns: the true CVaR_sigma of the
 futures' costs (same TTC cost against the ego's ground-truth future, in the batch frame),
 the error of RAP's 4-sample estimate and of the unbiased CVAE's 4-sample Monte-Carlo CVaR
-against it, with 95% intervals in the files.
+against it, with 95% intervals in the files, and the error of the reference itself (the
+CVaR of the 256 unbiased samples, RAP's training target) against it.
 
 Agents whose final ground-truth step is invalid are excluded from every column (WOMD's rule)
 and counted. The scene context is encoded once per batch and reused by every draw.
@@ -58,7 +59,7 @@ from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
 BASE_COLUMNS: Final[tuple[str, ...]] = ("min_fde", "fde", "risk_error", "risk_abs_error")
 TRUTH_COLUMNS: Final[tuple[str, ...]] = (
     "true_cvar", "rap_true_error", "rap_true_abs_error", "cvae_true_error",
-    "cvae_true_abs_error",
+    "cvae_true_abs_error", "reference_true_error", "reference_true_abs_error",
 )  # fmt: skip
 MODEL_CV: Final[str] = "constant velocity"
 MODEL_CVAE: Final[str] = "unbiased CVAE"
@@ -168,7 +169,10 @@ def column_titles(config: Table2Config, with_truth: bool) -> dict[str, str]:
         titles |= {"true_cvar": "true CVaR", "rap_true_error": f"RAP error vs true({r})",
                    "rap_true_abs_error": f"RAP abs error vs true({r})",
                    "cvae_true_error": f"CVAE CVaR error vs true({r})",
-                   "cvae_true_abs_error": f"CVAE CVaR abs error vs true({r})"}
+                   "cvae_true_abs_error": f"CVAE CVaR abs error vs true({r})",
+                   "reference_true_error": f"reference({config.reference_samples}) error vs true",
+                   "reference_true_abs_error":
+                       f"reference({config.reference_samples}) abs error vs true"}
     return titles
 
 
@@ -292,6 +296,11 @@ def evaluate_table2(
                 cvae_err = compute_mc_cvar_error(cvae_costs, sigma, true_risk)
                 col.add(key, "cvae_true_error", cvae_err)
                 col.add(key, "cvae_true_abs_error", cvae_err.abs())
+                # What RAP is trained to match: its error against the truth is the floor of
+                # RAP's, up to the noise of 4 samples (docs/womd-eval.md).
+                ref_err = reference[has_truth] - true_risk
+                col.add(key, "reference_true_error", ref_err)
+                col.add(key, "reference_true_abs_error", ref_err.abs())
             if want_curve:
                 curve_biased = forecaster.cost(tb, draw(config.curve_max_samples, sigma))
                 curves = risk_error_curves(curve_biased.double(), curve_unbiased, reference,

@@ -82,6 +82,10 @@ def test_risk_columns(evaluated: tuple[Table2Result, StubForecaster], sigma: flo
     assert rap.stats["true_cvar"].n == 1
     assert rap.stats["rap_true_error"].mean == pytest.approx(biased_mean - TRUE_CVAR[sigma])
     assert rap.stats["cvae_true_error"].mean == pytest.approx(MC_CVAR_4[sigma] - TRUE_CVAR[sigma])
+    # The 256-sample reference against the truth, on the one agent with futures.
+    assert rap.stats["reference_true_error"].mean == pytest.approx(REFERENCE[sigma]
+                                                                   - TRUE_CVAR[sigma])
+    assert rap.stats["reference_true_abs_error"].n == 1
     verdict = result.truth_comparison[f"{sigma:g}"]
     assert verdict["rap_closer"] is (abs(biased_mean - TRUE_CVAR[sigma])
                                      < abs(MC_CVAR_4[sigma] - TRUE_CVAR[sigma]))
