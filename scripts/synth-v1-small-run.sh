@@ -1,16 +1,33 @@
 #!/usr/bin/env bash
-# Time-limited womd-small run on synth-v1 (CVAE 8 epochs, biaser 3 epochs instead of the
-# preset's 20 + 10), then Table 2 with the truth columns. Each stage's wall time logged.
+# womd-small on synth-v1 (docs/womd.md, "Results on synth-v1"): CVAE, biaser, Table 2 with
+# the truth columns, the forecast figure; each stage's wall time logged.
+#   SYNTH_V1=/path/to/synth-v1 OUT=runs/synth-v1-small bash scripts/synth-v1-small-run.sh
+# Optional: STAGES (default "cvae biaser eval plot"), CVAE_EPOCHS / BIASER_EPOCHS (default:
+# the preset's), PRESET (default womd-small).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 D=${SYNTH_V1:-/data/synth-v1}; R=${OUT:-runs/synth-v1-small}; rap=.venv/bin/rap
+P=${PRESET:-womd-small}; STAGES=${STAGES:-cvae biaser eval plot}
 export OMP_NUM_THREADS=1 COLUMNS=110
+cvae_epochs=(); biaser_epochs=()
+[ -n "${CVAE_EPOCHS:-}" ] && cvae_epochs=(--epochs "$CVAE_EPOCHS")
+[ -n "${BIASER_EPOCHS:-}" ] && biaser_epochs=(--epochs "$BIASER_EPOCHS")
 t0=$(date +%s)
-"$rap" train cvae --preset womd-small --data $D/shards/train --val-data $D/shards/val --out $R/cvae --epochs 8 --no-progress
-t1=$(date +%s); echo "cvae_wall_s=$((t1-t0))"
-"$rap" train biaser --preset womd-small --cvae $R/cvae --data $D/shards/train --val-data $D/shards/val --out $R/biaser --epochs 3 --no-progress
-t2=$(date +%s); echo "biaser_wall_s=$((t2-t1))"
-"$rap" eval --cvae $R/cvae --biaser $R/biaser --data $D/shards/val --sigma 0 0.3 0.5 0.8 0.95 1 --futures $D/val/futures.parquet --out $R/eval --plot --no-progress
-t3=$(date +%s); echo "eval_wall_s=$((t3-t2))"
-"$rap" plot forecast --cvae $R/cvae --biaser $R/biaser --data $D/shards/val --index 0 --sigma 0.95 --samples 16 --futures $D/val/futures.parquet --out $R/forecast.png
+for stage in $STAGES; do
+  ts=$(date +%s)
+  case $stage in
+    cvae) "$rap" train cvae --preset "$P" --data $D/shards/train --val-data $D/shards/val \
+            --out $R/cvae "${cvae_epochs[@]}" --no-progress ;;
+    biaser) "$rap" train biaser --preset "$P" --cvae $R/cvae --data $D/shards/train \
+              --val-data $D/shards/val --out $R/biaser "${biaser_epochs[@]}" --no-progress ;;
+    eval) "$rap" eval --cvae $R/cvae --biaser $R/biaser --data $D/shards/val \
+            --sigma 0 0.3 0.5 0.8 0.95 1 --futures $D/val/futures.parquet --out $R/eval \
+            --plot --no-progress ;;
+    plot) "$rap" plot forecast --cvae $R/cvae --biaser $R/biaser --data $D/shards/val \
+            --index 0 --sigma 0.95 --samples 16 --futures $D/val/futures.parquet \
+            --out $R/forecast.png ;;
+    *) echo "unknown stage $stage" >&2; exit 2 ;;
+  esac
+  echo "${stage}_wall_s=$(( $(date +%s) - ts ))"
+done
 echo "total_wall_s=$(( $(date +%s) - t0 ))"

@@ -1,7 +1,9 @@
 """Table 2 of the paper (section 5.4): forecasting and risk estimation on WOMD-format shards.
 
 Rows: a constant-velocity baseline, the unbiased CVAE, and RAP (the biased encoder) at each
-sigma. Columns, each a mean +- standard error over the evaluated agents:
+sigma; with re-simulated futures also the simulator itself as a forecaster (minFDE and FDE of
+its first 16 futures, over the agents that have them). Columns, each a mean +- standard
+error over the evaluated agents:
 - minFDE(16): smallest final-step error of 16 samples;
 - FDE(1): final-step error of one sample, averaged over those same 16 samples (an unbiased
   estimate of the single-sample FDE with less variance than one draw);
@@ -64,6 +66,7 @@ TRUTH_COLUMNS: Final[tuple[str, ...]] = (
 MODEL_CV: Final[str] = "constant velocity"
 MODEL_CVAE: Final[str] = "unbiased CVAE"
 MODEL_RAP: Final[str] = "RAP"
+MODEL_TRUTH: Final[str] = "re-simulated futures"
 EXCLUSION_RULE: Final[str] = (
     "agents whose final ground-truth step is invalid are excluded from every column "
     "(as WOMD's official motion metrics skip them)"
@@ -272,6 +275,12 @@ def evaluate_table2(
             true_futures = torch.from_numpy(join.futures_xy_m).to(forecaster.device).float()
             true_costs = forecaster.cost(tb, true_futures).double()[has_truth]
             cvae_costs = forecaster.cost(tb, draw(config.risk_samples, None)).double()[has_truth]
+            # The simulator as a forecaster (its first 16 futures): the floor of minFDE and
+            # FDE(1) on this data, which tells how far the CVAE's distribution is from the truth.
+            if bool(has_truth.any()):
+                oracle = true_futures[has_truth][:, : config.min_fde_samples]
+                col.add(MODEL_TRUTH, "min_fde", compute_min_fde(oracle, gt[has_truth]))
+                col.add(MODEL_TRUTH, "fde", compute_fde(oracle, gt[has_truth]))
 
         want_curve = config.plot and counts.evaluated - len(sub) < config.curve_max_scenes
         if want_curve:
@@ -328,6 +337,8 @@ def _assemble(
             Table2Row(MODEL_CVAE, None, {c: col.stat(MODEL_CVAE, c) for c in columns})]
     rows += [Table2Row(MODEL_RAP, s, {c: col.stat(_rap_key(s), c) for c in columns})
              for s in config.sigmas]
+    if with_truth:  # last, so that the paper's rows keep their order
+        rows.append(Table2Row(MODEL_TRUTH, None, {c: col.stat(MODEL_TRUTH, c) for c in columns}))
     result = Table2Result(rows=rows, counts=counts, with_truth=with_truth)
     if with_truth:
         result.truth_comparison = _truth_comparison(rows)

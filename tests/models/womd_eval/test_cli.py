@@ -58,7 +58,8 @@ def test_eval_writes_table2(stub_loader: None, fixture_shards: Path, futures_fil
     assert counts["scenes_read"] == 12
     assert counts["evaluated"] + counts["excluded_no_final_step"] == 12
     assert counts["with_truth"] == counts["evaluated"]
-    assert [r["sigma"] for r in payload["rows"]] == [None, None, 0.0, 0.95]
+    assert [r["sigma"] for r in payload["rows"]] == [None, None, 0.0, 0.95, None]
+    assert payload["rows"][-1]["model"] == "re-simulated futures"
     config = json.loads((out / "config.json").read_text())
     assert config["eval"]["reference_samples"] == 16 and config["futures"] == str(futures_file)
 

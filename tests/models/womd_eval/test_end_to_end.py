@@ -46,11 +46,12 @@ def test_eval_and_plot(tiny_pair: tuple[Path, Path], fixture_shards: Path, futur
     assert result.exit_code == 0, result.output
     with open(out / "table2.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert [r["model"] for r in rows] == ["constant velocity", "unbiased CVAE"] + ["RAP"] * 4
+    assert [r["model"] for r in rows] == (["constant velocity", "unbiased CVAE"] + ["RAP"] * 4
+                                         + ["re-simulated futures"])
     for row in rows:
         for key in ("min_fde_mean", "fde_mean"):
             assert math.isfinite(float(row[key])), (row["model"], key)
-    for row in rows[2:]:
+    for row in rows[2:-1]:
         for key in ("risk_error_mean", "risk_abs_error_stderr", "true_cvar_mean",
                     "rap_true_error_mean", "cvae_true_abs_error_ci95_hi"):
             assert math.isfinite(float(row[key])), (row["sigma"], key)

@@ -15,6 +15,7 @@ from models.womd.table2 import (
     MODEL_CV,
     MODEL_CVAE,
     MODEL_RAP,
+    MODEL_TRUTH,
     Table2Config,
     Table2Result,
     evaluate_table2,
@@ -52,7 +53,18 @@ def test_counts_and_exclusion(evaluated: tuple[Table2Result, StubForecaster]) ->
     # Evaluated rows 0, 2, 4: 0 has no futures row, 2's futures are for another agent.
     assert (c.with_truth, c.truth_no_row, c.truth_role_mismatch) == (1, 1, 1)
     assert stub.encode_calls == 2  # once per batch, whatever the number of draws
-    assert [r.model for r in result.rows] == [MODEL_CV, MODEL_CVAE] + [MODEL_RAP] * 3
+    models = [r.model for r in result.rows]
+    assert models == [MODEL_CV, MODEL_CVAE] + [MODEL_RAP] * 3 + [MODEL_TRUTH]
+
+
+def test_truth_row(evaluated: tuple[Table2Result, StubForecaster]) -> None:
+    """The simulator as a forecaster: futures are the truth shifted by 0, 2, 4 and 6 m."""
+    result, _ = evaluated
+    truth = _row(result, MODEL_TRUTH)
+    assert truth.stats["min_fde"].mean == pytest.approx(0.0, abs=1e-4)
+    assert truth.stats["fde"].mean == pytest.approx(3.0, abs=1e-4)
+    assert truth.stats["fde"].n == 1  # the one evaluated agent with its own futures
+    assert truth.stats["risk_error"] is None and truth.stats["true_cvar"] is None
 
 
 def test_displacement_columns(evaluated: tuple[Table2Result, StubForecaster]) -> None:
@@ -108,7 +120,7 @@ def test_files(evaluated: tuple[Table2Result, StubForecaster], tmp_path: Path) -
                                        "config.json"]
     with open(tmp_path / "table2.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 5
+    assert len(rows) == 6
     for key in ("min_fde_mean", "fde_stderr", "risk_error_ci95_lo", "true_cvar_mean",
                 "cvae_true_abs_error_ci95_hi"):
         assert key in rows[0]
