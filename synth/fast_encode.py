@@ -89,31 +89,40 @@ _STATE_COLUMNS = [(2, 1, 8, "<f8"), (3, 1, 8, "<f8"), (4, 1, 8, "<f8")] + [
 ]
 
 
-def _states(values: np.ndarray, valid: np.ndarray) -> bytes:
-    """Serialize the repeated `states` field of one track: values (T, 9) float64, valid (T,).
+def _states(values: np.ndarray, valid: np.ndarray) -> list[bytes]:
+    """Serialize the repeated `states` field of every track: values (N, T, 9) float64, valid (N, T).
 
-    Each state is tag 0x1a, its length (under 128 bytes: one varint byte), its fields.
+    Each state is tag 0x1a, its length (under 128 bytes: one varint byte), its fields; all
+    tracks are laid out in one array and cut per track at the end.
     """
-    steps = values.shape[0]
-    pieces = [np.empty((steps, 2), dtype=np.uint8)]
-    keep = [np.ones((steps, 2), dtype=bool)]
+    num, steps = values.shape[:2]
+    if num == 0:
+        return []
+    pieces = [np.empty((num, steps, 2), dtype=np.uint8)]
+    keep = [np.ones((num, steps, 2), dtype=bool)]
     for col, (field, wire, width, dtype) in enumerate(_STATE_COLUMNS):
-        block = np.empty((steps, 1 + width), dtype=np.uint8)
-        block[:, 0] = field << 3 | wire
-        block[:, 1:] = values[:, col].astype(dtype).view(np.uint8).reshape(steps, width)
+        block = np.empty((num, steps, 1 + width), dtype=np.uint8)
+        block[..., 0] = field << 3 | wire
+        block[..., 1:] = (
+            np.ascontiguousarray(values[..., col].astype(dtype))
+            .view(np.uint8)
+            .reshape(num, steps, width)
+        )
         pieces.append(block)
-        present = valid | (values[:, col] != 0.0)
-        keep.append(np.repeat(present[:, None], 1 + width, axis=1))
-    flag = np.empty((steps, 2), dtype=np.uint8)
-    flag[:, 0] = 11 << 3
-    flag[:, 1] = valid
+        present = valid | (values[..., col] != 0.0)
+        keep.append(np.broadcast_to(present[..., None], (num, steps, 1 + width)))
+    flag = np.empty((num, steps, 2), dtype=np.uint8)
+    flag[..., 0] = 11 << 3
+    flag[..., 1] = valid
     pieces.append(flag)
-    keep.append(np.ones((steps, 2), dtype=bool))
-    data = np.concatenate(pieces, axis=1)
-    mask = np.concatenate(keep, axis=1)
-    data[:, 0] = 3 << 3 | 2
-    data[:, 1] = mask.sum(axis=1) - 2
-    return data[mask].tobytes()
+    keep.append(np.ones((num, steps, 2), dtype=bool))
+    data = np.concatenate(pieces, axis=2)
+    mask = np.concatenate(keep, axis=2)
+    data[..., 0] = 3 << 3 | 2
+    data[..., 1] = mask.sum(axis=2) - 2
+    flat = data[mask].tobytes()
+    ends = np.cumsum(mask.reshape(num, -1).sum(axis=1)).tolist()
+    return [flat[lo:hi] for lo, hi in zip([0] + ends[:-1], ends, strict=True)]
 
 
 def encode_scenario_fast(scenario: Scenario) -> bytes:
@@ -139,19 +148,33 @@ def encode_scenario_fast(scenario: Scenario) -> bytes:
         ],
         axis=-1,
     )
-    for i in range(tracks.ids.shape[0]):
-        body = bytearray()
-        body += _tag(1, 0) + _varint(int(tracks.ids[i]))
-        body += _tag(2, 0) + _varint(int(tracks.types[i]))
-        body += _states(values[i], tracks.valid[i])
-        out += _len_field(2, bytes(body))
+    states = _states(values, tracks.valid)
+    for track_id, kind, track_states in zip(
+        tracks.ids.tolist(), tracks.types.tolist(), states, strict=True
+    ):
+        body = _tag(1, 0) + _varint(int(track_id)) + _tag(2, 0) + _varint(int(kind))
+        out += _len_field(2, body + track_states)
     for track_id in scenario.objects_of_interest.tolist():
         out += _tag(4, 0) + _varint(int(track_id))
     out += _len_field(5, scenario.scenario_id.encode("utf-8"))
     out += _tag(6, 0) + _varint(int(scenario.sdc_index))
     lights = scenario.traffic_lights
     seen: dict[tuple[int, int, bytes], bytes] = {}  # signals repeat from step to step
-    for t in range(lights.valid.shape[0]):
+    steps = lights.valid.shape[0]
+    # Signals rarely change from step to step: a step equal to the one before repeats its bytes.
+    same = np.zeros(steps, dtype=bool)
+    if steps > 1:
+        same[1:] = (
+            (lights.valid[1:] == lights.valid[:-1]).all(axis=1)
+            & (lights.lane_ids[1:] == lights.lane_ids[:-1]).all(axis=1)
+            & (lights.states[1:] == lights.states[:-1]).all(axis=1)
+            & (lights.stop_points_m[1:] == lights.stop_points_m[:-1]).all(axis=(1, 2))
+        )
+    previous = b""
+    for t in range(steps):
+        if same[t]:
+            out += previous
+            continue
         dyn = bytearray()
         for s in np.flatnonzero(lights.valid[t]).tolist():
             key = (
@@ -165,7 +188,8 @@ def encode_scenario_fast(scenario: Scenario) -> bytes:
                 lane += _len_field(3, _point(lights.stop_points_m[t, s]))
                 lane = seen[key] = _len_field(1, lane)
             dyn += lane
-        out += _len_field(7, bytes(dyn))
+        previous = _len_field(7, bytes(dyn))
+        out += previous
     out += _map(scenario)
     out += _tag(10, 0) + _varint(int(scenario.current_time_index))
     difficulty = scenario.extras.get("difficulty")

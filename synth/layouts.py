@@ -8,6 +8,7 @@ centre line). Each layout adds its lanes, road lines, road edges and crosswalks 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -31,18 +32,27 @@ class Route:
     """A path through the layout and where its stop line and controlled lane are.
 
     Attributes:
-        path: the route (incoming lane + connector + outgoing lane, or one lane).
+        path: the route (incoming lane + connector + outgoing lane, or one lane), built on
+            first use (a junction has a dozen routes for its map; a scene drives a few).
         stop_s_m: arc length of the stop line (the end of the incoming lane), or inf.
         lane_feature: map feature index of the incoming lane (signals refer to it), or -1.
         exit_arm: the arm it leaves by (-1 for the incoming lane alone).
         connector_xy_m: (N, 2) the connector through the junction at map spacing (or empty).
     """
 
-    path: Path
+    build: Callable[[], Path] = field(repr=False)
     stop_s_m: float
     lane_feature: int
     exit_arm: int = -1
     connector_xy_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    _path: Path | None = field(default=None, repr=False)
+
+    @property
+    def path(self) -> Path:
+        """The route's path (built once)."""
+        if self._path is None:
+            self._path = self.build()
+        return self._path
 
 
 @dataclass
@@ -77,7 +87,9 @@ class Junction:
 
     def point(self, arm: int, r_m: float, lateral_m: float) -> np.ndarray:
         """Point at distance r along `arm`, `lateral_m` right of the inward direction."""
-        return r_m * _unit(self.arm_angles_rad[arm]) + self.inward_offset(arm, lateral_m)
+        a = self.arm_angles_rad[arm]
+        c, s = math.cos(a), math.sin(a)
+        return np.array([r_m * c - lateral_m * s, r_m * s + lateral_m * c])
 
     def route(self, arm: int, movement: str, lane: int = 0) -> Route:
         """Return the route from incoming `lane` of `arm`.
@@ -92,24 +104,31 @@ class Junction:
 
     def _route(self, arm: int, movement: str, lane: int) -> Route:
         pts_in, feature = self._incoming[(arm, lane)]
-        stop_s = Path.from_points(pts_in).length_m
+        stop_s = float(np.hypot(*(pts_in[-1] - pts_in[0])))  # the incoming lane is straight
         if movement == "stop":
-            return Route(Path.from_points(pts_in), stop_s, feature)
+            return Route(lambda: Path.from_points(pts_in), stop_s, feature)
         exit_arm = {"right": arm + 1, "straight": arm + 2, "left": arm + 3}[movement] % 4
         exit_lane = {"right": self.lanes - 1, "straight": lane, "left": 0}[movement]
         pts_out = self._outgoing[(exit_arm, exit_lane)]
         h_in = self.arm_angles_rad[arm] + math.pi
         h_out = self.arm_angles_rad[exit_arm]
+        a, b = tuple(pts_in[-1]), tuple(pts_out[0])
         if movement == "straight" and abs(math.remainder(h_in - h_out, 2 * math.pi)) < 1e-6:
-            mid = line(tuple(pts_in[-1]), tuple(pts_out[0]))
-            coarse = mid
+            coarse = line(a, b)
+
+            def build() -> Path:
+                return Path.from_points(np.concatenate([pts_in, coarse[1:-1], pts_out]))
         else:
-            # Agents follow a finely sampled connector: on a 1 m polyline a car's positions
-            # would kink at every vertex (lateral acceleration spikes); the map keeps 1 m.
-            mid = turn_path(tuple(pts_in[-1]), h_in, tuple(pts_out[0]), h_out, spacing_m=0.2)
-            coarse = turn_path(tuple(pts_in[-1]), h_in, tuple(pts_out[0]), h_out)
-        pts = np.concatenate([pts_in, mid[1:-1], pts_out])
-        return Route(Path.from_points(pts), stop_s, feature, exit_arm, coarse)
+            coarse = turn_path(a, h_in, b, h_out)
+
+            def build() -> Path:
+                # Agents follow a finely sampled connector: on a 1 m polyline a car's
+                # positions would kink at every vertex (lateral acceleration spikes); the map
+                # keeps 1 m.
+                mid = turn_path(a, h_in, b, h_out, spacing_m=0.2)
+                return Path.from_points(np.concatenate([pts_in, mid[1:-1], pts_out]))
+
+        return Route(build, stop_s, feature, exit_arm, coarse)
 
     def walkway(self, arm: int, side: int, inward: bool, shift_m: float = 0.0) -> Path:
         """Return a sidewalk line along `arm`.

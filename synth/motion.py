@@ -158,12 +158,17 @@ class SpeedProfile:
 
     def __init__(self, paths: list[Path], b_comf_mps2: np.ndarray, ahead_m: float = 200.0) -> None:
         caps, offsets, sizes = [], [0], []
+        local_of: dict[int, tuple[np.ndarray, bool]] = {}  # queues share their leader's path
         for path, b in zip(paths, b_comf_mps2.tolist(), strict=True):
-            grid = np.arange(0.0, path.length_m + ahead_m, PROFILE_STEP_M)
-            kappa = np.interp(grid, path.s_m, path.curvature(), right=0.0)
-            kappa[:-1] = np.maximum(kappa[:-1], kappa[1:])  # peaks between grid points
-            kappa[1:] = np.maximum(kappa[1:], kappa[:-1])
-            local = np.sqrt(A_LAT_MAX_MPS2 / np.maximum(kappa, 1e-4))
+            key = id(path)
+            if key not in local_of:
+                local_of[key] = _local_caps(path, ahead_m)
+            local, flat = local_of[key]
+            if flat:  # no curve: the cap is the same everywhere, nothing to brake for
+                caps.append(local)
+                sizes.append(local.size)
+                offsets.append(offsets[-1] + local.size)
+                continue
             # Backward pass: v(s)^2 <= v(s + ds)^2 + 2 b ds.
             # v(s_i)^2 = min_j (v_local(s_j)^2 + 2 b (s_j - s_i)): a reversed running minimum.
             # Half the comfortable deceleration: drivers ease into a curve early.
@@ -181,6 +186,16 @@ class SpeedProfile:
         """(B, A) speed caps at arc lengths (B, A)."""
         idx = np.clip(np.floor(s_m).astype(np.int64), 0, self._last[None, :])
         return self._caps[self._offsets[None, :] + idx]
+
+
+def _local_caps(path: Path, ahead_m: float) -> tuple[np.ndarray, bool]:
+    """Speed allowed by the curvature alone on the 1 m grid, and whether it is constant."""
+    grid = np.arange(0.0, path.length_m + ahead_m, PROFILE_STEP_M)
+    kappa = np.interp(grid, path.s_m, path.curvature(), right=0.0)
+    kappa[:-1] = np.maximum(kappa[:-1], kappa[1:])  # peaks between grid points
+    kappa[1:] = np.maximum(kappa[1:], kappa[:-1])
+    local = np.sqrt(A_LAT_MAX_MPS2 / np.maximum(kappa, 1e-4))
+    return local, bool(local.min() == local.max())
 
 
 @dataclass

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Final
 
 import numpy as np
@@ -70,6 +71,28 @@ class Path:
                 out[end] = ref + (s[end] - ref_s)[:, None] * d
         return out
 
+    @cached_property
+    def segments(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per-segment tables (N - 1 rows each) for evaluating the path at many arc lengths.
+
+        Start arc length, start point (., 2), change of the point per unit of arc length
+        (., 2), unit direction (., 2), heading.
+
+        Linear interpolation in s, as `xy_at` (a corridor lane's s is the reference length, not
+        its own). Cached: a scene's conversion evaluates every agent's path at every step at
+        once (`segment_of` + these tables), instead of several numpy calls per agent.
+        """
+        d = np.diff(self.xy_m, axis=0)
+        norm = np.hypot(d[:, 0], d[:, 1])
+        per_s = d / np.diff(self.s_m)[:, None]
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        return self.s_m[:-1], self.xy_m[:-1], per_s, d / norm[:, None], heading
+
+    def segment_of(self, s_m: np.ndarray) -> np.ndarray:
+        """(...,) index of the segment holding each arc length (end ones reach past the ends)."""
+        seg = np.searchsorted(self.s_m, s_m, side="right") - 1
+        return np.clip(seg, 0, len(self.s_m) - 2)
+
     def heading_at(self, s_m: np.ndarray) -> np.ndarray:
         """(...,) tangent heading (rad) at arc lengths `s_m`, of the segment holding each."""
         s = np.asarray(s_m, dtype=np.float64)
@@ -119,8 +142,15 @@ def line(
 ) -> np.ndarray:
     """(N, 2) points from a to b, about `spacing_m` apart (both ends included)."""
     n = max(1, round(math.dist(a, b) / spacing_m))
-    t = np.linspace(0.0, 1.0, n + 1)[:, None]
+    t = _unit_grid(n)[:, None]
     return np.asarray(a) * (1 - t) + np.asarray(b) * t
+
+
+def _unit_grid(n: int) -> np.ndarray:
+    """(n + 1,) n + 1 evenly spaced values from 0 to 1 (np.linspace without its overhead)."""
+    t = np.arange(n + 1, dtype=np.float64)
+    t /= n
+    return t
 
 
 def arc(
@@ -144,6 +174,16 @@ def concat(*parts: np.ndarray) -> np.ndarray:
     return np.concatenate(out, axis=0)
 
 
+def _hermite_basis(samples: int) -> tuple[np.ndarray, ...]:
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    t2, t3 = t * t, t * t * t
+    return (2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, 3 * t2 - 2 * t3, t3 - t2)
+
+
+_HERMITE: Final[tuple[np.ndarray, ...]] = _hermite_basis(64)
+"""The cubic Hermite basis at 64 points (the same for every connector)."""
+
+
 def turn_path(
     start_xy: tuple[float, float],
     start_heading_rad: float,
@@ -164,18 +204,13 @@ def turn_path(
     m0 = scale * chord * np.array([math.cos(start_heading_rad), math.sin(start_heading_rad)])
     m1 = scale * chord * np.array([math.cos(end_heading_rad), math.sin(end_heading_rad)])
     # Sample finely, then resample at the spacing by arc length.
-    t = np.linspace(0.0, 1.0, 64)[:, None]
-    t2, t3 = t * t, t * t * t
-    fine = (
-        (2 * t3 - 3 * t2 + 1) * p0
-        + (t3 - 2 * t2 + t) * m0
-        + (3 * t2 - 2 * t3) * p1
-        + (t3 - t2) * m1
-    )
+    h00, h10, h01, h11 = _HERMITE
+    fine = h00 * p0 + h10 * m0 + h01 * p1 + h11 * m1
     d = np.diff(fine, axis=0)
-    s = np.concatenate([[0.0], np.cumsum(np.hypot(d[:, 0], d[:, 1]))])
+    s = np.zeros(fine.shape[0])
+    np.cumsum(np.hypot(d[:, 0], d[:, 1]), out=s[1:])
     n = max(2, round(float(s[-1]) / spacing_m))
-    grid = np.linspace(0.0, float(s[-1]), n + 1)
+    grid = _unit_grid(n) * float(s[-1])
     return np.stack([np.interp(grid, s, fine[:, 0]), np.interp(grid, s, fine[:, 1])], axis=1)
 
 
@@ -184,15 +219,17 @@ def crossing(a: Path, b: Path) -> tuple[float, float, float] | None:
 
     Returns None when the polylines do not cross.
     """
-    lo, hi = b.xy_m.min(axis=0) - 1.0, b.xy_m.max(axis=0) + 1.0
-    near = np.flatnonzero(
-        ((a.xy_m[:-1] >= lo) & (a.xy_m[:-1] <= hi)).all(axis=1)
-        | ((a.xy_m[1:] >= lo) & (a.xy_m[1:] <= hi)).all(axis=1)
-    )
+    # Only segments whose boxes overlap the other path's box can cross (both ways, so a
+    # short walkway against a long lane tests a few segments, not the whole lane).
+    b_near = _segments_near(b.xy_m, a.xy_m.min(axis=0), a.xy_m.max(axis=0))
+    if b_near.size == 0:
+        return None
+    ends = np.concatenate([b.xy_m[b_near], b.xy_m[b_near + 1]])
+    near = _segments_near(a.xy_m, ends.min(axis=0), ends.max(axis=0))
     if near.size == 0:
         return None
     p, r = a.xy_m[near], a.xy_m[near + 1] - a.xy_m[near]  # (Na, 2)
-    q, s = b.xy_m[:-1], np.diff(b.xy_m, axis=0)  # (Nb, 2)
+    q, s = b.xy_m[b_near], b.xy_m[b_near + 1] - b.xy_m[b_near]  # (Nb, 2)
     rxs = r[:, None, 0] * s[None, :, 1] - r[:, None, 1] * s[None, :, 0]
     qp = q[None, :, :] - p[:, None, :]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -206,4 +243,11 @@ def crossing(a: Path, b: Path) -> tuple[float, float, float] | None:
     cos_angle = abs(float(r[i] @ s[j])) / (seg_a * seg_b)
     angle = math.acos(min(1.0, cos_angle))
     s_a = float(a.s_m[near[i]] + t[i, j] * seg_a)
-    return s_a, float(b.s_m[j] + u[i, j] * seg_b), angle
+    return s_a, float(b.s_m[b_near[j]] + u[i, j] * seg_b), angle
+
+
+def _segments_near(xy: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Return the indices of the segments of `xy` (N, 2) whose box meets [lo, hi] +- 1 m."""
+    a, b = xy[:-1], xy[1:]
+    seg_lo, seg_hi = np.minimum(a, b), np.maximum(a, b)
+    return np.flatnonzero(((seg_hi >= lo - 1.0) & (seg_lo <= hi + 1.0)).all(axis=1))

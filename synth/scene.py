@@ -284,25 +284,31 @@ class _Engine:
         batch, n = state.batch, self.num_agents
         local = Controls(np.empty((batch, n), dtype=np.int64), np.empty((batch, n)))
         glob = Controls(local.leader, local.stop_front_m)
-        eps = np.empty((batch, n))
         spans = [(int(self.offsets[k]), int(self.offsets[k + 1])) for k in range(len(self.plans))]
+        # Each scene's controls are views of the shared arrays, made once (filled in place).
+        ctls = [Controls(local.leader[:, a:b], local.stop_front_m[:, a:b]) for a, b in spans]
+        # Each scene's noise for all the steps in one draw from its own stream: the same
+        # numbers in the same order as one (B, A_k) draw per step (controllers draw nothing
+        # while stepping), at one call per scene instead of one per scene and step.
+        eps = np.empty((t1 - t0, batch, n))
+        for rng, (a, b) in zip(rngs, spans, strict=True):
+            if b > a:
+                eps[:, :, a:b] = rng.standard_normal((t1 - t0, batch, b - a))
+        controlled = list(zip(self.plans, views, ctls, strict=True))
+        half = self.model.half_length_m
+        held_stop = np.minimum(self.end_stop, self.static_hold)
         for t in range(t0, t1):
             local.leader[...] = self.leader
             if self.any_static_hold:
-                front = state.s_m + self.model.half_length_m
                 local.stop_front_m[...] = np.where(
-                    front <= self.static_hold + 0.5,
-                    np.minimum(self.end_stop, self.static_hold),
-                    self.end_stop,
+                    state.s_m + half <= self.static_hold + 0.5, held_stop, self.end_stop
                 )
             else:
                 local.stop_front_m[...] = self.end_stop
-            for plan, view, rng, (a, b) in zip(self.plans, views, rngs, spans, strict=True):
-                ctl = Controls(local.leader[:, a:b], local.stop_front_m[:, a:b])
+            for plan, view, ctl in controlled:
                 plan.controller.control(plan, t, view, ctl)
-                rng.standard_normal(out=eps[:, a:b])
             glob.leader = np.where(local.leader >= 0, local.leader + self.agent_offset, -1)
-            ar1_noise(state, eps, self.noise_std)
+            ar1_noise(state, eps[t - t0], self.noise_std)
             idm_step(self.model, self.profile, state, glob)
             out.s_m[:, :, t + 1] = state.s_m
             out.v_mps[:, :, t + 1] = state.v_mps
@@ -364,62 +370,109 @@ def rollout_many(
     for plan, view, st in zip(plans, views, streams, strict=True):
         plan.controller.decide(plan, view, st.future)
     engine.run(state, views, CURRENT, STEPS - 1, [s.future for s in streams], past)
+    resampled: list[Rollout | None] = [None] * len(plans)
+    if resamples > 0:
+        for lo in range(0, len(plans), RESIM_GROUP):
+            group = list(range(lo, min(lo + RESIM_GROUP, len(plans))))
+            rolls = _resimulate(engine, group, snapshot, snap_mems, past, streams, resamples)
+            for k, roll in zip(group, rolls, strict=True):
+                resampled[k] = roll
     out = []
-    for k, plan in enumerate(plans):
+    for k in range(len(plans)):
         a, b = int(engine.offsets[k]), int(engine.offsets[k + 1])
         recorded = _slice(past, a, b, views[k].mem["decision"].astype(np.int8))
-        resampled = None
-        if resamples > 0:
-            resampled = _resimulate(plan, snapshot, snap_mems[k], a, b, past, streams[k], resamples)
-        out.append(SceneRollouts(recorded, resampled, probs[k]))
+        out.append(SceneRollouts(recorded, resampled[k], probs[k]))
     return out
+
+
+RESIM_GROUP: Final[int] = 8
+"""Scenes whose K re-simulations share one (K, A) state: one numpy step serves them all,
+while the state stays small (K = 64 x 8 scenes x 20 agents x 91 steps: about 7 MB an array)."""
 
 
 def _resimulate(
-    plan: ScenePlan,
+    engine: _Engine,
+    group: list[int],
     snapshot: SimState,
-    mem: dict[str, np.ndarray],
-    a: int,
-    b: int,
+    mems: list[dict[str, np.ndarray]],
     past: Rollout,
-    streams: SceneStreams,
+    streams: list[SceneStreams],
     resamples: int,
-) -> Rollout:
-    """K futures of one scene from its state at the current step (B = K in one state)."""
-    engine = _Engine([plan])
-    sl = slice(a, b)
+) -> list[Rollout]:
+    """K futures of each scene of `group` from its state at the current step.
+
+    The scenes' agents lie side by side as in the recorded rollout, with B = K rollouts;
+    each scene draws its decisions and noise from its own re-simulation stream only, so its
+    futures do not depend on the other scenes of the group (tested).
+    """
+    plans = [engine.plans[k] for k in group]
+    sub = _Engine(plans)
+    cols = np.concatenate(
+        [np.arange(engine.offsets[k], engine.offsets[k + 1]) for k in group]
+    ).astype(np.int64)
     single = SimState(
-        snapshot.s_m[:, sl].copy(),
-        snapshot.v_mps[:, sl].copy(),
-        snapshot.a_mps2[:, sl].copy(),
-        snapshot.v_des_mps[:, sl].copy(),
-        snapshot.noise[:, sl].copy(),
-        snapshot.lc_s0_m[:, sl].copy(),
-        snapshot.lc_len_m[:, sl].copy(),
-        snapshot.lc_d0_m[:, sl].copy(),
-        snapshot.lc_d1_m[:, sl].copy(),
-        dict(mem),
+        snapshot.s_m[:, cols],
+        snapshot.v_mps[:, cols],
+        snapshot.a_mps2[:, cols],
+        snapshot.v_des_mps[:, cols],
+        snapshot.noise[:, cols],
+        snapshot.lc_s0_m[:, cols],
+        snapshot.lc_len_m[:, cols],
+        snapshot.lc_d0_m[:, cols],
+        snapshot.lc_d1_m[:, cols],
     )
     state = single.fork(resamples)
-    view = engine.views(state, [state.mem])[0]
-    view.lane_changes = True  # exact zeros where no lane change runs
-    out = _empty(resamples, b - a)
+    fresh = [{key: np.repeat(v, resamples, axis=0) for key, v in mems[k].items()} for k in group]
+    views = sub.views(state, fresh)
+    for view in views:
+        view.lane_changes = True  # exact zeros where no lane change runs
+    out = _empty(resamples, sub.num_agents)
     for name in ("s_m", "d_m", "v_mps"):
-        getattr(out, name)[:, :, : CURRENT + 1] = getattr(past, name)[:, a:b, : CURRENT + 1]
-    plan.controller.decide(plan, view, streams.resample)
-    engine.run(state, [view], CURRENT, STEPS - 1, [streams.resample], out)
-    out.decision = view.mem["decision"].astype(np.int8)
-    return out
+        getattr(out, name)[:, :, : CURRENT + 1] = getattr(past, name)[:, cols, : CURRENT + 1]
+    rngs = [streams[k].resample for k in group]
+    for plan, view, rng in zip(plans, views, rngs, strict=True):
+        plan.controller.decide(plan, view, rng)
+    sub.run(state, views, CURRENT, STEPS - 1, rngs, out)
+    return [
+        _slice(out, int(sub.offsets[j]), int(sub.offsets[j + 1]),
+               views[j].mem["decision"].astype(np.int8))
+        for j in range(len(group))
+    ]  # fmt: skip
 
 
 def positions(plan: ScenePlan, roll: Rollout, agent: int) -> np.ndarray:
     """(B, T, 2) layout-frame positions of one agent in every rollout."""
-    path = plan.agents[agent].path
-    s, d = roll.s_m[:, agent], roll.d_m[:, agent]
-    xy = path.xy_at(s)
-    h = path.heading_at(s)
-    normal = np.stack([-np.sin(h), np.cos(h)], axis=-1)
-    return xy + d[..., None] * normal
+    return poses(plan, roll, [agent])[0][:, 0]
+
+
+def poses(
+    plan: ScenePlan, roll: Rollout, agents: list[int] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Layout-frame positions (B, N, T, 2) and path tangent headings (B, N, T) of N agents.
+
+    Linear interpolation along each agent's path polyline (extrapolated along the end
+    segments), shifted sideways by the lateral offset: one segment lookup per agent, the
+    rest on all agents and steps at once.
+
+    Args:
+        plan: the plan.
+        roll: its rollouts.
+        agents: plan agent indices (default: all, in plan order).
+    """
+    idx = list(range(len(plan.agents))) if agents is None else agents
+    s = roll.s_m[:, idx]  # (B, N, T)
+    tables = [plan.agents[i].path.segments for i in idx]
+    sizes = [t[0].shape[0] for t in tables]
+    base = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+    seg = np.empty(s.shape, dtype=np.int64)
+    for k, i in enumerate(idx):
+        seg[:, k] = plan.agents[i].path.segment_of(s[:, k]) + base[k]
+    s0, xy0, per_s, unit, heading = (np.concatenate([t[k] for t in tables]) for k in range(5))
+    u = unit[seg]  # (B, N, T, 2)
+    normal = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+    d = roll.d_m[:, idx]
+    xy = xy0[seg] + (s - s0[seg])[..., None] * per_s[seg] + d[..., None] * normal
+    return xy, heading[seg]
 
 
 @dataclass(frozen=True)
@@ -467,19 +520,17 @@ def track_states(
         (central differences of the positions, one-sided at the ends).
     """
     n = len(plan.agents)
-    local = np.stack([positions(plan, roll, i)[0] for i in range(n)])  # (A, T, 2)
+    xy, tangent = poses(plan, roll)
+    local, tangent = xy[0], tangent[0]  # (A, T, 2), (A, T)
     vel = np.gradient(local, DT_S, axis=1)
-    heading = np.empty((n, STEPS))
-    for i, agent in enumerate(plan.agents):
-        tangent = agent.path.heading_at(roll.s_m[0, i])
-        speed = np.linalg.norm(vel[i], axis=-1)
-        motion = np.arctan2(vel[i, :, 1], vel[i, :, 0])
-        if agent.kind == ObjectType.PEDESTRIAN:
-            heading[i] = np.where(speed > 0.2, motion, tangent)
-        else:
-            # Vehicles point along the lane, turned by the lane-change slope d'(s).
-            dd = np.gradient(roll.d_m[0, i], DT_S)
-            heading[i] = tangent + np.arctan2(dd, np.maximum(roll.v_mps[0, i], 0.5))
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    motion = np.arctan2(vel[..., 1], vel[..., 0])
+    walker = np.array([a.kind == ObjectType.PEDESTRIAN for a in plan.agents])[:, None]
+    # Vehicles point along the lane, turned by the lane-change slope d'(s); walkers face
+    # their direction of motion when they move.
+    dd = np.gradient(roll.d_m[0], DT_S, axis=1) if n else roll.d_m[0]
+    slope = np.arctan2(dd, np.maximum(roll.v_mps[0], 0.5))
+    heading = np.where(walker, np.where(speed > 0.2, motion, tangent), tangent + slope)
     world = place.to_world(local)
     c, s = math.cos(place.yaw_rad), math.sin(place.yaw_rad)
     wvel = np.stack([c * vel[..., 0] - s * vel[..., 1], s * vel[..., 0] + c * vel[..., 1]], -1)
