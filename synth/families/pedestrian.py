@@ -1,17 +1,29 @@
-"""Pedestrian at a crosswalk in front of an approaching vehicle: waits or crosses.
+"""Pedestrian at a crosswalk in front of a straight or turning vehicle: waits or crosses.
 
-Layout: a two-way road (1-2 lanes per direction, lane width 3.3-3.8 m, straight or a
-250-1000 m radius), an unsignalised crosswalk 115-130 m along it, sidewalks on both sides. The
-pedestrian (predicted agent) walks along the sidewalk to the kerb and stops there; the ego
-drives towards the crosswalk in the lane nearest the pedestrian.
+Two variants, drawn per scene: with probability `TURN_PROB` = 0.5 the ego turns at a junction
+(right or left with equal odds) into the leg whose crosswalk the pedestrian is about to
+cross; otherwise the crosswalk is on a straight road.
+
+Straight: a two-way road (1-2 lanes per direction, lane width 3.3-3.8 m, straight or a
+250-1000 m radius), an unsignalised crosswalk 115-130 m along it, sidewalks on both sides; the
+ego drives towards the crosswalk in the lane nearest the pedestrian.
+
+Turning: a four-arm junction (1-2 lanes per direction, lane width 3.2-3.8 m, cross road at
+90 +- 15 deg) with a crosswalk on every leg. The ego comes from the south on a protected
+green (every other approach is red, its queues wait at their lines) and turns right (east
+leg) or left (west leg); the pedestrian walks along the leg's sidewalk on the side of the
+ego's exit lanes to the kerb of that leg's crosswalk, to cross the leg.
 
 Each pedestrian is a slow (0.9-1.1 m/s) or a fast (1.6-2.0 m/s) walker, with equal odds
 (DESIGN.md section 3b: slow walkers about 0.9 m/s, hurried 1.8-2 m/s); it shows in the past
 only while they walk up to the kerb. Decision at the current step, with h = the ego's time to
-the crosswalk at its current speed and t_c = (lane width + 0.8 m) / walking speed + 2 s (the
-time to clear the ego's lane plus a safety margin):
+the crosswalk at its current speed and t_c = (c + 0.8 m) / walking speed + 2 s, c the distance
+from the kerb to the far side of the ego's lane (the lane width on the straight road and after
+a right turn, which ends in the kerb lane; lanes x lane width after a left turn, which ends
+next to the centre line): the time to clear the ego's lane plus a safety margin:
 P(cross) = logistic((h - t_c) / 0.8 s). "cross": the pedestrian steps out after 0.3-1.5 s and
-every vehicle yields to it; "wait": it lets the ego pass, then crosses in the next gap of t_c.
+every vehicle yields to it (a turning car holds before the crosswalk, in the turn if it must);
+"wait": it lets the ego pass, then crosses in the next gap of t_c.
 """
 
 from __future__ import annotations
@@ -20,10 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from preprocess.womd.scenario import MapType
-from synth.layouts import build_corridor
-from synth.motion import DT_S, Controls, SimState
+from preprocess.womd.scenario import MapType, SignalState
+from synth.layouts import build_corridor, build_junction
+from synth.motion import DT_S, Controls, SimState, SpeedProfile
 from synth.neighbours import (
+    free_walk_line,
     pick_tracks_to_predict,
     queue_behind,
     sensor_range,
@@ -43,18 +56,20 @@ from synth.rules import (
     release_after_gap,
     time_to,
 )
-from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
+from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
 
 NAME = "pedestrian"
 OUTCOMES = ("wait", "cross")
 SPREAD_S = 0.8
 SLOW_MPS = (0.9, 1.1)
 FAST_MPS = (1.6, 2.0)
+TURN_PROB = 0.5
+"""Share of scenes in which the ego turns into the crosswalk's leg (half of them right)."""
 
 
-def critical_gap_s(lane_width_m: float, walk_mps: float) -> float:
-    """t_c: time to clear the ego's lane at the walking speed, plus a 2 s margin."""
-    return (lane_width_m + 0.8) / walk_mps + 2.0
+def critical_gap_s(clear_m: float, walk_mps: float) -> float:
+    """t_c: time to walk from the kerb past the far side of the ego's lane, plus a 2 s margin."""
+    return (clear_m + 0.8) / walk_mps + 2.0
 
 
 @dataclass
@@ -111,7 +126,14 @@ class PedestrianController:
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:
-    """Draw one crosswalk scene from the past stream."""
+    """Draw one crosswalk scene from the past stream (straight or turning, see the module)."""
+    if rng.random() < TURN_PROB:
+        return _plan_turning(rng, right=bool(rng.random() < 0.5))
+    return _plan_straight(rng)
+
+
+def _plan_straight(rng: np.random.Generator) -> ScenePlan:
+    """Plan a crosswalk on a straight or gently curved road."""
     n = int(rng.integers(1, 3))
     u_c = float(rng.uniform(115.0, 130.0))  # the ego's whole trajectory stays on the map
     road = build_corridor(rng, 2 * n, length_m=u_c + 100.0, lane_marks=False)
@@ -156,11 +178,9 @@ def plan(rng: np.random.Generator) -> ScenePlan:
             ),
         ]
     )
-    ped_path = Path.from_points(pts)
+    ped = _walk_to_kerb(rng, pts, kerb, walk)
+    ped_path = ped.path
     kerb_s = ped_path.project(kerb)[0]
-    d0 = float(rng.uniform(0.0, 8.0))  # distance to the kerb at step 0
-    ped = walker(rng, ped_path, kerb_s - 0.3 - d0, walk)
-    ped.v0_mps = min(walk, float(np.sqrt(2 * 0.8 * max(d0, 0.01))))
     agents.append(ped)
     # The ego in the forward lane nearest the pedestrian.
     v_e = float(rng.uniform(7.0, 12.0))
@@ -214,5 +234,119 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         1,
         pick_tracks_to_predict(rng, agents, [0, 1]),
         controller,
-        {"gap_s": h, "walk_mps": walk, "lanes": n, "lane_width_m": w},
+        {"gap_s": h, "walk_mps": walk, "lanes": n, "lane_width_m": w, "turn": 0.0},
+    )
+
+
+def _walk_to_kerb(
+    rng: np.random.Generator, pts: np.ndarray, kerb: np.ndarray, walk: float
+) -> AgentSpec:
+    """Place the crossing pedestrian on walkway `pts`, 0-8 m before the kerb at step 0."""
+    ped_path = Path.from_points(pts)
+    kerb_s = ped_path.project(kerb)[0]
+    d0 = float(rng.uniform(0.0, 8.0))  # distance to the kerb at step 0
+    ped = walker(rng, ped_path, kerb_s - 0.3 - d0, walk)
+    ped.v0_mps = min(walk, float(np.sqrt(2 * 0.8 * max(d0, 0.01))))
+    return ped
+
+
+def _plan_turning(rng: np.random.Generator, right: bool) -> ScenePlan:
+    """Plan a crosswalk on the junction leg the ego turns into (right: east, left: west)."""
+    lanes = int(rng.integers(1, 3))
+    j = build_junction(rng, lanes, arm_length_m=(110.0, 110.0, 45.0, 110.0))
+    w, half = j.lane_width_m, lanes * j.lane_width_m
+    exit_arm = 1 if right else 3
+    # The crossing line: the middle of the leg's crosswalk (build_junction puts it 0.6-3.6 m
+    # inside the stop line), from the kerb beside the ego's exit lanes to the other kerb.
+    r_c = j.stop_m - 2.1
+    kerb = j.point(exit_arm, r_c, -(half + 0.45))
+    walk = float(rng.uniform(*(SLOW_MPS if rng.random() < 0.5 else FAST_MPS)))
+    pts = np.concatenate(
+        [
+            line(
+                tuple(j.point(exit_arm, r_c + 20.0, -(half + 2.0))),
+                tuple(j.point(exit_arm, r_c + 1.5, -(half + 2.0))),
+            ),
+            line(tuple(j.point(exit_arm, r_c, -(half + 0.9))), tuple(kerb)),
+            line(tuple(kerb), tuple(j.point(exit_arm, r_c, half + 0.45)))[1:],
+            line(
+                tuple(j.point(exit_arm, r_c, half + 1.0)),
+                tuple(j.point(exit_arm, r_c + 2.0, half + 1.8)),
+            ),
+        ]
+    )
+    agents: list[AgentSpec] = [_walk_to_kerb(rng, pts, kerb, walk)]
+    ped = agents[0]
+    # The ego turns from the south: right from the kerb lane, left from the lane by the centre.
+    route = j.route(0, "right" if right else "left", lanes - 1 if right else 0)
+    v_e = float(rng.uniform(6.0, 10.0))
+    ego = vehicle(rng, route.path, 0.0, v_e, float(rng.uniform(8.0, 12.0)))
+    c_ego = conflict(ped.path, ped.size_m, ego.path, ego.size_m)
+    assert c_ego is not None  # the exit lanes cross the crossing line
+    # Placed so that at its approach speed it would reach the crosswalk h s after the current
+    # step (it slows for the turn, so the time it shows then is a little longer).
+    h = float(rng.uniform(2.5, 8.0))
+    ego.s0_m = c_ego.s_b_m - (h + CURRENT * DT_S) * v_e
+    cap = SpeedProfile([ego.path], np.array([ego.idm.b_comf_mps2])).at(np.array([[ego.s0_m]]))
+    ego.v0_mps = min(v_e, float(cap[0, 0]))
+    agents.append(ego)
+    vehicles = [1] + queue_behind(agents, rng, 1, int(rng.integers(0, 3)), cyclist_prob=0.1)
+    conflicts = []
+    for agent in vehicles:
+        c = conflict(ped.path, ped.size_m, agents[agent].path, agents[agent].size_m)
+        assert c is not None
+        conflicts.append(c)
+    # Every other approach is red for the whole scene: its queues wait at their lines (the
+    # crossing line lies inside the stop line, so the queue on the ego's exit leg is clear).
+    for arm in (1, 2, 3):
+        r = j.route(arm, "straight", int(rng.integers(0, lanes)))
+        first = vehicle(rng, r.path, 0.0, float(rng.uniform(0.0, 6.0)), float(rng.uniform(8, 12)))
+        first.s0_m = r.stop_s_m - 0.5 * first.size_m[0] - float(rng.uniform(0.5, 20.0))
+        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * (r.stop_s_m - first.s0_m))))
+        agents.append(first)
+        idx = [len(agents) - 1] + queue_behind(
+            agents, rng, len(agents) - 1, int(rng.integers(0, 3))
+        )
+        for i in idx:
+            agents[i].hold_at_m = r.stop_s_m
+    # Walkers on the sidewalks of the other legs (the crossing pedestrian's leg is its own).
+    used: dict[object, list[float]] = {}
+    for _ in range(int(rng.integers(2, 5))):
+        key = (int(rng.choice([a for a in (1, 2, 3) if a != exit_arm])), int(rng.choice([-1, 1])))
+        shift = free_walk_line(rng, used, key)
+        if shift is not None:
+            path = j.walkway(key[0], key[1], bool(rng.random() < 0.5), shift)
+            agents.append(walker(rng, path, float(rng.uniform(0.0, 30.0))))
+    for spec in agents[2:]:
+        sensor_range(rng, spec)
+    signals = np.full((4, STEPS), SignalState.STOP, dtype=np.int8)
+    signals[0] = SignalState.GO
+    for arm in range(4):
+        for lane in range(lanes):
+            r = j.route(arm, "stop", lane)
+            j.layout.signals.append((r.lane_feature, r.path.xy_m[-1], signals[arm]))
+    controller = PedestrianController(
+        ped=0,
+        ego=1,
+        kerb_s_m=ped.path.project(kerb)[0],
+        walk_mps=walk,
+        t_c_s=critical_gap_s(w if right else half, walk),
+        vehicles=vehicles,
+        conflicts=conflicts,
+    )
+    return ScenePlan(
+        NAME,
+        j.layout,
+        agents,
+        0,
+        1,
+        pick_tracks_to_predict(rng, agents, [0, 1]),
+        controller,
+        {
+            "gap_s": h,
+            "walk_mps": walk,
+            "lanes": lanes,
+            "lane_width_m": w,
+            "turn": 1.0 if right else -1.0,
+        },
     )

@@ -138,3 +138,20 @@ def test_resimulations_share_the_recorded_past(family) -> None:
         futures.append(roll.s_m[0])
     np.testing.assert_array_equal(futures[0][:, : CURRENT + 1], futures[1][:, : CURRENT + 1])
     assert not np.array_equal(futures[0], futures[1])
+
+
+def test_pedestrian_checks_cover_the_straight_and_turning_variants(family) -> None:
+    name, scenes, resampled = family
+    if name != "pedestrian":
+        pytest.skip("pedestrian variants only")
+    from synth.families.pedestrian import TURN_PROB
+
+    # Every check above ran on these scenes: all three variants must be among them, in
+    # shares near the stated ones (straight 1 - TURN_PROB, right and left TURN_PROB / 2).
+    turns = np.array([g.plan.params["turn"] for g in scenes])
+    for value, share in ((0.0, 1 - TURN_PROB), (1.0, TURN_PROB / 2), (-1.0, TURN_PROB / 2)):
+        count = int((turns == value).sum())
+        sd = math.sqrt(len(turns) * share * (1 - share))
+        assert abs(count - len(turns) * share) <= Z99 * sd + 1, (value, count)
+    # The re-simulation checks see turning scenes too.
+    assert sum(g.plan.params["turn"] != 0.0 for g in resampled) >= 3
