@@ -62,15 +62,62 @@ def hold_many(
     agents: np.ndarray,
     front_m: np.ndarray,
     half_length_m: np.ndarray,
+    where: np.ndarray | bool = True,
 ) -> None:
-    """`hold` for several agents at once (every rollout): agents (N,), front_m (N,)."""
+    """`hold` for several distinct agents at once.
+
+    Args:
+        controls: the step's controls (stop positions updated).
+        state: the state.
+        agents: (N,) agent indices, all different.
+        front_m: (N,) stop positions of their fronts.
+        half_length_m: (N,) their half lengths.
+        where: (B, N) rollouts and agents to hold (default all).
+    """
     if agents.size == 0:
         return
     front = state.s_m[:, agents] + half_length_m
     cur = controls.stop_front_m[:, agents]
     controls.stop_front_m[:, agents] = np.where(
-        front <= front_m + 0.5, np.minimum(cur, front_m), cur
+        (front <= front_m + 0.5) & where, np.minimum(cur, front_m), cur
     )
+
+
+@dataclass(frozen=True)
+class Yielders:
+    """Agents that yield to one crossing agent, as arrays (one numpy step for all of them).
+
+    Attributes:
+        agents: (N,) the yielding agents (path b of each conflict).
+        clear_a_m: (N,) where the crossing agent no longer blocks each of them.
+        hold_b_m: (N,) where each of them holds its front.
+        half_length_m: (N,) their half lengths.
+    """
+
+    agents: np.ndarray
+    clear_a_m: np.ndarray
+    hold_b_m: np.ndarray
+    half_length_m: np.ndarray
+
+    @staticmethod
+    def of(agents: list[int], conflicts: list[Conflict], lengths_m: list[float]) -> Yielders:
+        """Make the arrays from agent indices, their conflicts and their box lengths."""
+        return Yielders(
+            np.asarray(agents, dtype=np.int64),
+            np.array([c.clear_a_m for c in conflicts]),
+            np.array([c.hold_b_m for c in conflicts]),
+            0.5 * np.asarray(lengths_m, dtype=np.float64),
+        )
+
+    def yield_to(
+        self, controls: Controls, state: SimState, crosser: int, active: np.ndarray
+    ) -> np.ndarray:
+        """Hold the yielders the crosser has not cleared where `active` (B,); (B,) all clear."""
+        gone = state.s_m[:, crosser, None] > self.clear_a_m  # (B, N)
+        busy = active[:, None] & ~gone
+        if busy.any():
+            hold_many(controls, state, self.agents, self.hold_b_m, self.half_length_m, busy)
+        return np.asarray(gone.all(axis=1))
 
 
 def time_to(state: SimState, agent: int, s_m: float) -> np.ndarray:
@@ -192,7 +239,13 @@ def release_after_gap(
     clear_t = mem["clear_t"]
     mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now_s, clear_t)
     start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
-    gap_ok = np.ones(state.batch, dtype=bool)
-    for agent, c in zip(others[1:], conflicts[1:], strict=True):
-        gap_ok &= passed(state, agent, c.clear_b_m) | (time_to(state, agent, c.s_b_m) >= gap_s)
+    if len(others) < 2:
+        return now_s >= start
+    rest = np.asarray(others[1:])
+    s, v = state.s_m[:, rest], state.v_mps[:, rest]  # (B, N)
+    clear_b = np.array([c.clear_b_m for c in conflicts[1:]])
+    at_b = np.array([c.s_b_m for c in conflicts[1:]])
+    # Each later agent has passed its conflict, or is at least gap_s away (`time_to`).
+    away = np.maximum(at_b - s, 0.0) / np.maximum(v, 0.5) >= gap_s
+    gap_ok = ((s > clear_b) | away).all(axis=1)
     return (now_s >= start) & (go | gap_ok)

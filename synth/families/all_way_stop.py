@@ -16,7 +16,7 @@ gap of 1-2 s (DESIGN.md section 3b's follow-up headway is 2-3.5 s for a moving s
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -33,7 +33,7 @@ from synth.neighbours import (
     vehicle,
     walker,
 )
-from synth.rules import Conflict, conflict, hold, logistic, passed, time_to
+from synth.rules import Conflict, conflict, hold_many, logistic, passed, time_to
 from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
 
 NAME = "all_way_stop"
@@ -53,6 +53,9 @@ class AllWayStopController:
     right_of_way: float
     waiting: list[tuple[int, float]]  # agents waiting at a line all scene (engine holds)
     outcomes: tuple[str, ...] = OUTCOMES
+    _pair: np.ndarray | None = field(default=None, init=False, repr=False)
+    _stops: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False, repr=False)
+    _half: np.ndarray = field(default_factory=lambda: np.zeros(2), init=False, repr=False)
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
         """P(second), P(first) from the arrival times and the right-of-way rule."""
@@ -83,41 +86,39 @@ class AllWayStopController:
         state.mem["released"] = np.zeros((b, 2), dtype=bool)
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
-        """Full stops, then the order of the decision."""
-        a = plan.agents
-        pair = (self.pred, self.ego)
-        stops = (self.stop_pred_m, self.stop_ego_m)
+        """Full stops, then the order of the decision (both agents of the pair at once)."""
+        if self._pair is None:
+            a = plan.agents
+            self._pair = np.array([self.pred, self.ego], dtype=np.int64)
+            self._stops = np.array([self.stop_pred_m, self.stop_ego_m])
+            self._half = 0.5 * np.array([a[self.pred].size_m[0], a[self.ego].size_m[0]])
+        pair, stops, half = self._pair, self._stops, self._half
         if t < CURRENT:
-            for agent, stop in zip(pair, stops, strict=True):
-                hold(controls, state, agent, stop, a[agent].size_m[0])
+            hold_many(controls, state, pair, stops, half)
             return
         mem = state.mem
         if mem["released"].all():
             return
         now = t * DT_S
-        for k, (agent, stop) in enumerate(zip(pair, stops, strict=True)):
-            near = state.s_m[:, agent] + 0.5 * a[agent].size_m[0] >= stop - 3.0
-            halted = near & (state.v_mps[:, agent] < 0.5)
-            col = mem["stopped_t"][:, k]
-            mem["stopped_t"][:, k] = np.where(halted & ~np.isfinite(col), now, col)
+        near = state.s_m[:, pair] + half >= stops - 3.0  # (B, 2)
+        halted = near & (state.v_mps[:, pair] < 0.5)
+        st = mem["stopped_t"]
+        mem["stopped_t"] = st = np.where(halted & ~np.isfinite(st), now, st)
         first = mem["decision"] == 1  # the predicted agent goes first
-        done = np.isfinite(mem["stopped_t"]) & (now >= mem["stopped_t"] + mem["dwell_s"])
-        # The one going first leaves after its full stop.
-        mem["released"][:, 0] |= first & done[:, 0]
-        mem["released"][:, 1] |= ~first & done[:, 1]
-        # The other waits for it to clear the conflict point, plus a follow-up gap.
+        done = np.isfinite(st) & (now >= st + mem["dwell_s"])
+        # The second waits for the first to clear the conflict point, plus a follow-up gap.
         leader_clear = np.where(
             first,
             passed(state, self.pred, self.conflict.clear_a_m),
             passed(state, self.ego, self.conflict.clear_b_m),
         )
         ct = mem["clear_t"]
-        mem["clear_t"] = np.where(leader_clear & ~np.isfinite(ct), now, ct)
-        after = now >= mem["clear_t"] + mem["follow_s"]
-        mem["released"][:, 0] |= ~first & done[:, 0] & after
-        mem["released"][:, 1] |= first & done[:, 1] & after
-        for k, (agent, stop) in enumerate(zip(pair, stops, strict=True)):
-            hold(controls, state, agent, stop, a[agent].size_m[0], ~mem["released"][:, k])
+        mem["clear_t"] = ct = np.where(leader_clear & ~np.isfinite(ct), now, ct)
+        after = now >= ct + mem["follow_s"]
+        # The one going first leaves after its full stop, the other also after the gap.
+        goes_first = np.stack([first, ~first], axis=1)
+        mem["released"] = released = mem["released"] | (done & (goes_first | after[:, None]))
+        hold_many(controls, state, pair, stops, half, ~released)
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:

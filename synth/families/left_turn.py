@@ -14,7 +14,7 @@ ego has cleared the conflict point, then for a gap of 4.1 s in the rest of the o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from synth.neighbours import (
 from synth.rules import (
     HCM_LEFT_FROM_MAJOR_S,
     Conflict,
+    Yielders,
     conflict,
     draw_gap_decision,
     hold,
@@ -64,6 +65,7 @@ class LeftTurnController:
     follower_release_m: float
     red_queues: list[tuple[int, float]]  # (agent, stop line s): held by the engine
     outcomes: tuple[str, ...] = OUTCOMES
+    _yielders: Yielders | None = field(default=None, init=False, repr=False)
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
         """P(yield), P(go) from the ego's time to the conflict point."""
@@ -98,13 +100,12 @@ class LeftTurnController:
             hold(controls, state, self.turner, self.stop_s_m, lt, ~mem["released"])
         # Oncoming agents yield to a released turner that has not cleared their path.
         if not mem.get("all_clear", np.zeros(1, dtype=bool)).all():
-            turner_in = mem["released"]
-            cleared = np.ones(state.batch, dtype=bool)
-            for agent, c in zip(self.oncoming, self.conflicts, strict=True):
-                gone = passed(state, self.turner, c.clear_a_m)
-                cleared &= gone
-                hold(controls, state, agent, c.hold_b_m, agents[agent].size_m[0], turner_in & ~gone)
-            mem["all_clear"] = cleared
+            if self._yielders is None:
+                lengths = [agents[i].size_m[0] for i in self.oncoming]
+                self._yielders = Yielders.of(self.oncoming, self.conflicts, lengths)
+            mem["all_clear"] = self._yielders.yield_to(
+                controls, state, self.turner, mem["released"]
+            )
         # The turner's followers (going straight) wait behind it until it has turned away.
         if self.turner_followers:
             gone = passed(state, self.turner, self.follower_release_m)

@@ -90,30 +90,37 @@ class MergeController:
             return
         ahead = mem["decision"] == 1
         s, v = state.s_m, state.v_mps
-        v_e = np.maximum(v[:, self.ego], 1.0)
-        lead = (s[:, self.merger] - 0.5 * lm) - (s[:, self.ego] + 0.5 * a[self.ego].size_m[0])
         lag = (s[:, self.ego] - 0.5 * a[self.ego].size_m[0]) - (s[:, self.merger] + 0.5 * lm)
-        ok_ahead = ahead & (lead >= 0.5 * v_e * mem["margin_s"])
-        ok_behind = ~ahead & (lag >= 0.5 * v_e * mem["margin_s"])
-        if self.ego_follower >= 0:
-            gap_f = (s[:, self.merger] - 0.5 * lm) - (
-                s[:, self.ego_follower] + 0.5 * a[self.ego_follower].size_m[0]
+        started = mem["started"]
+        if not started.all():  # once every rollout has started across, nothing here acts
+            v_e = np.maximum(v[:, self.ego], 1.0)
+            lead = (s[:, self.merger] - 0.5 * lm) - (s[:, self.ego] + 0.5 * a[self.ego].size_m[0])
+            ok_ahead = ahead & (lead >= 0.5 * v_e * mem["margin_s"])
+            ok_behind = ~ahead & (lag >= 0.5 * v_e * mem["margin_s"])
+            if self.ego_follower >= 0:
+                gap_f = (s[:, self.merger] - 0.5 * lm) - (
+                    s[:, self.ego_follower] + 0.5 * a[self.ego_follower].size_m[0]
+                )
+                ok_behind &= gap_f >= 0.5 * np.maximum(v[:, self.ego_follower], 1.0)
+            start = ~started & (ok_ahead | ok_behind)
+            # Over 3.5 s of travel at the current speed, at least 30 m (a car's path curvature).
+            length = np.maximum(LANE_CHANGE_S * v[:, self.merger], 30.0)
+            state.start_lane_change(self.merger, start, length, self.shift_m)
+            mem["started"] = started = started | start
+            # Not across yet: wait at the end of the acceleration lane, braking for it only
+            # once it lies within the comfortable stopping distance plus 10 m (IDM alone would
+            # start slowing 60 m before it and never get ahead).
+            b = a[self.merger].idm.b_comf_mps2
+            reach = s[:, self.merger] + 0.5 * lm + v[:, self.merger] ** 2 / (2 * b) + 10.0
+            hold(
+                controls,
+                state,
+                self.merger,
+                self.ramp_end_m,
+                lm,
+                ~started & (reach >= self.ramp_end_m),
             )
-            ok_behind &= gap_f >= 0.5 * np.maximum(v[:, self.ego_follower], 1.0)
-        start = ~mem["started"] & (ok_ahead | ok_behind)
-        # Over 3.5 s of travel at the current speed, at least 30 m (a car's path curvature).
-        length = np.maximum(LANE_CHANGE_S * v[:, self.merger], 30.0)
-        state.start_lane_change(self.merger, start, length, self.shift_m)
-        mem["started"] = started = mem["started"] | start
         progress = np.where(started, state.lane_change_progress(self.merger) + 1e-9, 0.0)
-        # Not across yet: wait at the end of the acceleration lane, braking for it only once
-        # it lies within the comfortable stopping distance plus 10 m (IDM alone would start
-        # slowing 60 m before it and never get ahead).
-        b = a[self.merger].idm.b_comf_mps2
-        reach = s[:, self.merger] + 0.5 * lm + v[:, self.merger] ** 2 / (2 * b) + 10.0
-        hold(
-            controls, state, self.merger, self.ramp_end_m, lm, ~started & (reach >= self.ramp_end_m)
-        )
         # Behind: follow the ego once it is past (before that, slowing lets it pass);
         # ahead: follow the ego's leader.
         behind_lead = np.where(lag >= 0.0, self.ego, -1)

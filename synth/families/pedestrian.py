@@ -28,7 +28,7 @@ every vehicle yields to it (a turning car holds before the crosswalk, in the tur
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -47,11 +47,11 @@ from synth.neighbours import (
 from synth.paths import Path, line
 from synth.rules import (
     Conflict,
+    Yielders,
     conflict,
     draw_gap_decision,
     hold,
     logistic,
-    passed,
     reaches_first,
     release_after_gap,
     time_to,
@@ -84,6 +84,7 @@ class PedestrianController:
     vehicles: list[int]
     conflicts: list[Conflict]  # pedestrian (a) vs each vehicle (b); the ego first
     outcomes: tuple[str, ...] = OUTCOMES
+    _yielders: Yielders | None = field(default=None, init=False, repr=False)
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
         """P(wait), P(cross) from the ego's time to the crosswalk."""
@@ -115,14 +116,10 @@ class PedestrianController:
             hold(controls, state, self.ped, self.kerb_s_m, ped_len, ~mem["released"])
         released = mem["released"]
         if released.any() and not mem.get("crossed", np.zeros(1, dtype=bool)).all():
-            crossed = np.ones(state.batch, dtype=bool)
-            for agent, c in zip(self.vehicles, self.conflicts, strict=True):
-                gone = passed(state, self.ped, c.clear_a_m)
-                crossed &= gone
-                busy = released & ~gone
-                if busy.any():
-                    hold(controls, state, agent, c.hold_b_m, plan.agents[agent].size_m[0], busy)
-            mem["crossed"] = crossed
+            if self._yielders is None:
+                lengths = [plan.agents[i].size_m[0] for i in self.vehicles]
+                self._yielders = Yielders.of(self.vehicles, self.conflicts, lengths)
+            mem["crossed"] = self._yielders.yield_to(controls, state, self.ped, released)
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:
