@@ -5,7 +5,9 @@ synth-v1 (docs/synth.md): seed 0; training = scenes 0..19999 in 16 files; valida
 generates both, preprocesses them (`rap preprocess`, interactive pairs) into
 DIR/shards/{train,val}, computes the constant-velocity baseline's FDE at 8 s per family on the
 validation shards, runs `rap synth stats` on the training set and writes DIR/benchmark.json
-with the timings (wall and CPU seconds, so scenes per second per core), sizes and FDEs.
+with the timings (wall and CPU seconds, so scenes per second per core), sizes and FDEs. Before
+each split it times its first `PROBE_SCENES` scenes in its own process against a same-run
+baseline (the reference protobuf encoder), see `generation_probe`.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import resource
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -67,6 +69,63 @@ def _scaled(config: SynthConfig, scale: float) -> SynthConfig:
         resample=config.resample,
         prefix=config.prefix,
     )
+
+
+PROBE_SCENES: Final[int] = 100
+"""Scenes of each split that `generation_probe` times in the benchmark's own process."""
+
+
+def generation_probe(config: SynthConfig, scenes: int = PROBE_SCENES) -> dict[str, float]:
+    """Time the generation of a split's first scenes in this process, with a same-run baseline.
+
+    The scenes are simulated (and re-simulated with the split's `resample`) in chunks as
+    `rap synth generate` does, then encoded with the record encoder the generator uses and,
+    as the baseline, with the reference protobuf encoder `encode_scenario_proto` (checked to
+    give the same bytes). CPU time of this process only, so per core.
+
+    Args:
+        config: the split.
+        scenes: how many of its first scenes (at most the split's).
+
+    Returns:
+        scenes, CPU ms per scene of simulation and of each encoder, and scenes/s/core of
+        generation with each encoder.
+
+    Raises:
+        ValueError: the encoders disagree (a bug) or scenes < 1.
+    """
+    from preprocess.womd.scenario import SourceFormat
+    from preprocess.womd.scenario_proto import encode_scenario_proto
+    from synth.build import encode, generate_scenes
+    from synth.generate import CHUNK_SCENES
+
+    count = min(scenes, config.scenes)
+    if count < 1:
+        raise ValueError(f"generation_probe needs scenes >= 1, got {scenes}")
+    idx = list(range(config.start, config.start + count))
+    t0 = time.process_time()
+    done = []
+    for lo in range(0, count, CHUNK_SCENES):
+        done += generate_scenes(
+            config.seed, idx[lo : lo + CHUNK_SCENES], config.families, config.resample
+        )
+    t1 = time.process_time()
+    records = [encode(g.scenario, config.format) for g in done]
+    t2 = time.process_time()
+    out = {
+        "scenes": float(count),
+        "simulate_ms_per_scene": 1e3 * (t1 - t0) / count,
+        "encode_ms_per_scene": 1e3 * (t2 - t1) / count,
+        "scenes_per_s_per_core": count / max(t2 - t0, 1e-9),
+    }
+    if config.format is SourceFormat.SCENARIO:
+        reference = [encode_scenario_proto(g.scenario) for g in done]
+        t3 = time.process_time()
+        if reference != records:
+            raise ValueError("the fast Scenario encoder disagrees with encode_scenario_proto")
+        out["reference_encode_ms_per_scene"] = 1e3 * (t3 - t2) / count
+        out["reference_scenes_per_s_per_core"] = count / max((t1 - t0) + (t3 - t2), 1e-9)
+    return out
 
 
 def constant_velocity_fde(shards: Path, raw: Path) -> dict[str, dict[str, float]]:
@@ -141,6 +200,7 @@ def run_benchmark(
     for split in BENCHMARKS[name]:
         config = _scaled(split.config, scale)
         raw, shards = out / split.name, out / "shards" / split.name
+        probe = generation_probe(config)
         w0, c0 = time.perf_counter(), _cpu_s()
         gen = run_generate(config, raw, workers=workers)
         w1, c1 = time.perf_counter(), _cpu_s()
@@ -163,6 +223,7 @@ def run_benchmark(
             "futures_bytes": (raw / "futures.parquet").stat().st_size if config.resample else 0,
             "shard_bytes_per_sample": round(shard_bytes / max(samples, 1)),
             "samples": samples,
+            "probe": {k: round(v, 2) for k, v in probe.items()},
         }
     report["load_average_end"] = list(os.getloadavg())
     report["total_wall_s"] = round(
@@ -190,6 +251,17 @@ def _print(report: dict[str, Any]) -> None:
             f"{s['record_bytes_per_scene']} B/scene records, {s['shard_bytes_per_sample']} "
             "B/sample shards"
         )
+        p = s["probe"]
+        if "reference_scenes_per_s_per_core" in p:
+            console.print(
+                f"  probe ({int(p['scenes'])} scenes, this process): generation "
+                f"{p['scenes_per_s_per_core']} scenes/s/core with the fast encoder, "
+                f"{p['reference_scenes_per_s_per_core']} with the reference protobuf encoder "
+                f"(x{p['scenes_per_s_per_core'] / p['reference_scenes_per_s_per_core']:.2f}); "
+                f"simulation {p['simulate_ms_per_scene']} ms, encoding "
+                f"{p['encode_ms_per_scene']} ms vs {p['reference_encode_ms_per_scene']} ms "
+                "per scene"
+            )
     console.print(
         f"total wall {report['total_wall_s']} s; load average "
         f"{report['load_average_start']} -> {report['load_average_end']}"

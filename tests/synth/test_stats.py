@@ -43,3 +43,18 @@ def test_read_futures_rejects_other_files(tmp_path: Path) -> None:
     pq.write_table(pa.table({"x": [1]}), path)
     with pytest.raises(ValueError, match="rap_futures_version"):
         read_futures(path)
+
+
+def test_generation_probe_reports_both_encoders() -> None:
+    from synth.benchmark import generation_probe
+
+    # Times only; the encoders must agree byte for byte (the probe raises otherwise).
+    probe = generation_probe(SynthConfig(scenes=3, seed=2, resample=2), scenes=5)
+    assert probe["scenes"] == 3
+    for key in ("simulate_ms_per_scene", "encode_ms_per_scene", "reference_encode_ms_per_scene"):
+        assert probe[key] > 0.0
+    assert probe["scenes_per_s_per_core"] > 0.0 and probe["reference_scenes_per_s_per_core"] > 0.0
+    tf = generation_probe(SynthConfig(scenes=1, format="tf_example"), scenes=1)
+    assert "reference_scenes_per_s_per_core" not in tf
+    with pytest.raises(ValueError, match="scenes >= 1"):
+        generation_probe(SynthConfig(scenes=1), scenes=0)
