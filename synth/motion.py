@@ -108,6 +108,37 @@ class SimState:
         self.lc_len_m[:, agent] = np.where(where, length_m, self.lc_len_m[:, agent])
         self.lane_changes = True
 
+    def start_lane_changes(
+        self, cols: np.ndarray, where: np.ndarray, length_m: np.ndarray, to_m: np.ndarray
+    ) -> None:
+        """`start_lane_change` for distinct agents `cols` (N,) at once: where, length (B, N).
+
+        Used on a state shared by several scenes, whose `lane_changes` flags the caller sets on
+        the scenes' views. The offset it starts from is `lateral_cols`, which is exactly 0
+        where no lane change ever ran (what `start_lane_change` assumes without the flag).
+        """
+        now = self.lateral_cols(cols)
+        self.lc_d0_m[:, cols] = np.where(where, now, self.lc_d0_m[:, cols])
+        self.lc_d1_m[:, cols] = np.where(where, to_m, self.lc_d1_m[:, cols])
+        self.lc_s0_m[:, cols] = np.where(where, self.s_m[:, cols], self.lc_s0_m[:, cols])
+        self.lc_len_m[:, cols] = np.where(where, length_m, self.lc_len_m[:, cols])
+
+    def lateral_cols(self, cols: np.ndarray) -> np.ndarray:
+        """(B, N) `lateral_m` of the agents `cols` only."""
+        s0 = self.lc_s0_m[:, cols]
+        with np.errstate(invalid="ignore"):
+            u = np.minimum(np.maximum((self.s_m[:, cols] - s0) / self.lc_len_m[:, cols], 0.0), 1.0)
+        u = np.where(np.isfinite(s0), u, 0.0)
+        smooth = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+        d0 = self.lc_d0_m[:, cols]
+        return d0 + (self.lc_d1_m[:, cols] - d0) * smooth
+
+    def progress_cols(self, cols: np.ndarray) -> np.ndarray:
+        """(B, N) `lane_change_progress` of the agents `cols`."""
+        s0 = self.lc_s0_m[:, cols]
+        u = (self.s_m[:, cols] - s0) / self.lc_len_m[:, cols]
+        return np.where(np.isfinite(s0), np.clip(u, 0.0, 1.0), 0.0)
+
     def lane_change_progress(self, agent: int) -> np.ndarray:
         """(B,) fraction of `agent`'s lane change done (0 before or without one)."""
         u = (self.s_m[:, agent] - self.lc_s0_m[:, agent]) / self.lc_len_m[:, agent]

@@ -249,3 +249,140 @@ def release_after_gap(
     away = np.maximum(at_b - s, 0.0) / np.maximum(v, 0.5) >= gap_s
     gap_ok = ((s > clear_b) | away).all(axis=1)
     return (now_s >= start) & (go | gap_ok)
+
+
+@dataclass(frozen=True)
+class GapReleaseGroup:
+    """`release_after_gap` for S scenes at once, their later agents flattened to M columns.
+
+    Attributes:
+        ego: (S,) global index of each scene's ego (others[0]).
+        ego_clear_b_m: (S,) where the ego has cleared its conflict.
+        rest: (M,) global indices of the later agents of every scene.
+        rest_scene: (M, S) float one-hot: which scene each later agent belongs to.
+        rest_clear_b_m, rest_at_b_m: (M,) their clear and conflict positions.
+        rest_gap_s: (M,) the gap each of them must leave (its scene's gap_s).
+    """
+
+    ego: np.ndarray
+    ego_clear_b_m: np.ndarray
+    rest: np.ndarray
+    rest_scene: np.ndarray
+    rest_clear_b_m: np.ndarray
+    rest_at_b_m: np.ndarray
+    rest_gap_s: np.ndarray
+
+    @staticmethod
+    def of(
+        offsets: np.ndarray,
+        others: list[list[int]],
+        conflicts: list[list[Conflict]],
+        gaps_s: list[float],
+    ) -> GapReleaseGroup:
+        """Build from each scene's agent offset, `others`, `conflicts` and gap."""
+        off = offsets.astype(np.int64).tolist()
+        rest = [o + a for o, oth in zip(off, others, strict=True) for a in oth[1:]]
+        scene = [k for k, oth in enumerate(others) for _ in oth[1:]]
+        onehot = np.zeros((len(rest), len(others)))
+        onehot[np.arange(len(rest)), scene] = 1.0
+        later = [c for cs in conflicts for c in cs[1:]]
+        return GapReleaseGroup(
+            np.array([o + oth[0] for o, oth in zip(off, others, strict=True)], dtype=np.int64),
+            np.array([cs[0].clear_b_m for cs in conflicts]),
+            np.asarray(rest, dtype=np.int64),
+            onehot,
+            np.array([c.clear_b_m for c in later]),
+            np.array([c.s_b_m for c in later]),
+            np.array([gaps_s[k] for k in scene]),
+        )
+
+    def release(self, state: SimState, mem: dict[str, np.ndarray], now_s: float) -> np.ndarray:
+        """(B, S) where each scene's waiting agent may go (mem arrays (B, S), as one scene's)."""
+        go = mem["decision"] == 1
+        ego_clear = state.s_m[:, self.ego] > self.ego_clear_b_m
+        clear_t = mem["clear_t"]
+        mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now_s, clear_t)
+        start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
+        if self.rest.size == 0:
+            return np.asarray(now_s >= start)
+        s, v = state.s_m[:, self.rest], state.v_mps[:, self.rest]  # (B, M)
+        away = np.maximum(self.rest_at_b_m - s, 0.0) / np.maximum(v, 0.5) >= self.rest_gap_s
+        blocking = ~((s > self.rest_clear_b_m) | away)
+        gap_ok = (blocking.astype(np.float64) @ self.rest_scene) == 0.0
+        return (now_s >= start) & (go | gap_ok)
+
+
+class WaitYieldGroup:
+    """The wait / go / yield rules of `left_turn` and `pedestrian` for S scenes at once.
+
+    Per scene: a waiting agent held at `hold_s_m` in the past and until `release_after_gap`
+    lets it go; vehicles that yield to it once released (`Yielders`); optionally the first
+    follower of the waiting agent, which follows it until it is past `release_m`. The same
+    numbers as the scenes' own controllers, in one numpy step per step for all of them.
+    """
+
+    def __init__(
+        self,
+        views: list[SimState],
+        offsets: np.ndarray,
+        waiters: list[tuple[int, float, float]],
+        others: list[list[int]],
+        conflicts: list[list[Conflict]],
+        lengths_m: list[list[float]],
+        gaps_s: list[float],
+        followers: list[tuple[int, float] | None],
+    ) -> None:
+        """Gather the scenes.
+
+        Args:
+            views: each scene's state view (its mem holds the decision from the current step).
+            offsets: (S,) offset of each scene's agents on the shared agent axis.
+            waiters: per scene (waiting agent, its hold position, its box length).
+            others: per scene the agents it waits for, the ego first (`release_after_gap`).
+            conflicts: per scene the waiting agent's conflict with each of `others`.
+            lengths_m: per scene the box lengths of `others` (they yield to it).
+            gaps_s: per scene the gap the later agents must leave.
+            followers: per scene (first follower, release position) or None.
+        """
+        off = offsets.astype(np.int64)
+        self.views = views
+        self.waiter_l = np.array([w[0] for w in waiters], dtype=np.int64)
+        self.waiter_g = off + self.waiter_l
+        self.hold_s = np.array([w[1] for w in waiters])
+        self.half = 0.5 * np.array([w[2] for w in waiters])
+        self.gap = GapReleaseGroup.of(offsets, others, conflicts, gaps_s)
+        scene = [k for k, oth in enumerate(others) for _ in oth]
+        self.y_scene = np.asarray(scene, dtype=np.int64)
+        self.y_agents = np.array(
+            [o + a for o, oth in zip(off.tolist(), others, strict=True) for a in oth],
+            dtype=np.int64,
+        )
+        flat = [c for cs in conflicts for c in cs]
+        self.y_clear_a = np.array([c.clear_a_m for c in flat])
+        self.y_hold_b = np.array([c.hold_b_m for c in flat])
+        self.y_half = 0.5 * np.array([x for ls in lengths_m for x in ls])
+        has = [k for k, f in enumerate(followers) if f is not None]
+        self.f_scene = np.asarray(has, dtype=np.int64)
+        self.f_agents = np.array([off[k] + followers[k][0] for k in has], dtype=np.int64)  # type: ignore[index]
+        self.f_release = np.array([followers[k][1] for k in has])  # type: ignore[index]
+        self.mem: dict[str, np.ndarray] | None = None
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """Hold and release the waiting agents; the others yield to released ones."""
+        if t < CURRENT:
+            hold_many(controls, state, self.waiter_g, self.hold_s, self.half)
+            return
+        if self.mem is None:
+            keys = ("decision", "react_s", "released", "clear_t")
+            self.mem = {k: np.stack([v.mem[k] for v in self.views], axis=1) for k in keys}
+        mem = self.mem
+        released = mem["released"] | self.gap.release(state, mem, t * DT_S)
+        mem["released"] = released
+        hold_many(controls, state, self.waiter_g, self.hold_s, self.half, ~released)
+        gone = state.s_m[:, self.waiter_g[self.y_scene]] > self.y_clear_a  # (B, M)
+        busy = released[:, self.y_scene] & ~gone
+        if busy.any():
+            hold_many(controls, state, self.y_agents, self.y_hold_b, self.y_half, busy)
+        if self.f_agents.size:
+            past = state.s_m[:, self.waiter_g[self.f_scene]] > self.f_release
+            controls.leader[:, self.f_agents] = np.where(past, -1, self.waiter_l[self.f_scene])

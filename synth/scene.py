@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Final, Protocol
+from typing import Any, Final, Protocol
 
 import numpy as np
 
@@ -124,6 +124,21 @@ class Layout:
         """Append a feature; return its index."""
         self.features.append((code, np.asarray(points, dtype=np.float64).reshape(-1, 2)))
         return len(self.features) - 1
+
+
+class ControllerGroup(Protocol):
+    """Optional: a family's rules for several scenes at once (see `_Engine.run`).
+
+    A controller class may offer `group(plans, views, offsets, t0) -> ControllerGroup`: the
+    scenes of that family in one engine state (their views, the offset of each scene's agents
+    on the shared agent axis) for a run starting at step t0. Its `control(t, state, controls)`
+    then does for all of them what `Controller.control` does for one, on the shared (B, A)
+    arrays (leaders are still scene-local indices); it must give the same numbers.
+    """
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """Set leaders and stop positions for step t for every scene of the group."""
+        ...
 
 
 class Controller(Protocol):
@@ -294,7 +309,19 @@ class _Engine:
         for rng, (a, b) in zip(rngs, spans, strict=True):
             if b > a:
                 eps[:, :, a:b] = rng.standard_normal((t1 - t0, batch, b - a))
-        controlled = list(zip(self.plans, views, ctls, strict=True))
+        # Controllers whose class offers `group` run once per step for all their scenes (one
+        # numpy step over the scenes instead of one per scene); the others scene by scene.
+        controlled = []
+        grouped: dict[Any, list[int]] = {}  # controller class -> its scenes
+        for k, (plan, view, ctl) in enumerate(zip(self.plans, views, ctls, strict=True)):
+            if hasattr(type(plan.controller), "group"):
+                grouped.setdefault(type(plan.controller), []).append(k)
+            else:
+                controlled.append((plan, view, ctl))
+        groups: list[ControllerGroup] = [
+            cls.group([self.plans[k] for k in ks], [views[k] for k in ks], self.offsets[ks], t0)
+            for cls, ks in grouped.items()
+        ]
         half = self.model.half_length_m
         held_stop = np.minimum(self.end_stop, self.static_hold)
         for t in range(t0, t1):
@@ -307,6 +334,8 @@ class _Engine:
                 local.stop_front_m[...] = self.end_stop
             for plan, view, ctl in controlled:
                 plan.controller.control(plan, t, view, ctl)
+            for group in groups:
+                group.control(t, state, local)
             glob.leader = np.where(local.leader >= 0, local.leader + self.agent_offset, -1)
             ar1_noise(state, eps[t - t0], self.noise_std)
             idm_step(self.model, self.profile, state, glob)

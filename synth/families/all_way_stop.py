@@ -85,6 +85,13 @@ class AllWayStopController:
         state.mem["clear_t"] = np.full(b, np.inf)
         state.mem["released"] = np.zeros((b, 2), dtype=bool)
 
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> _AllWayStopGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        return _AllWayStopGroup(plans, views, offsets, t0)
+
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Full stops, then the order of the decision (both agents of the pair at once)."""
         if self._pair is None:
@@ -119,6 +126,74 @@ class AllWayStopController:
         goes_first = np.stack([first, ~first], axis=1)
         mem["released"] = released = mem["released"] | (done & (goes_first | after[:, None]))
         hold_many(controls, state, pair, stops, half, ~released)
+
+
+class _AllWayStopGroup:
+    """`AllWayStopController.control` for several scenes at once (the same numbers).
+
+    Arrays over the scenes S and the pair (predicted, ego): global agent indices (S, 2), stop
+    lines, half lengths and clear positions; from the current step on, the scenes' mem
+    arrays stacked to (B, S) and (B, S, 2).
+    """
+
+    def __init__(
+        self, plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> None:
+        ctls: list[AllWayStopController] = []
+        for p in plans:
+            assert isinstance(p.controller, AllWayStopController)
+            ctls.append(p.controller)
+        self.pair = np.array(
+            [[o + c.pred, o + c.ego] for c, o in zip(ctls, offsets.tolist(), strict=True)],
+            dtype=np.int64,
+        )
+        self.stops = np.array([[c.stop_pred_m, c.stop_ego_m] for c in ctls])
+        self.half = 0.5 * np.array(
+            [
+                [p.agents[c.pred].size_m[0], p.agents[c.ego].size_m[0]]
+                for p, c in zip(plans, ctls, strict=True)
+            ]
+        )
+        self.clear = np.array([[c.conflict.clear_a_m, c.conflict.clear_b_m] for c in ctls])
+        self.flat = (self.pair.ravel(), self.stops.ravel(), self.half.ravel())
+        self.views = views
+        self.mem: dict[str, np.ndarray] | None = None
+
+    def _stack(self) -> dict[str, np.ndarray]:
+        keys = ("decision", "dwell_s", "follow_s", "stopped_t", "clear_t", "released")
+        return {k: np.stack([v.mem[k] for v in self.views], axis=1) for k in keys}
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """Full stops, then the order of each scene's decision."""
+        pair, stops, half = self.pair, self.stops, self.half
+        if t < CURRENT:
+            hold_many(controls, state, *self.flat)
+            return
+        if self.mem is None:
+            self.mem = self._stack()
+        mem = self.mem
+        released = mem["released"]
+        if released.all():
+            return
+        now = t * DT_S
+        near = state.s_m[:, pair] + half >= stops - 3.0  # (B, S, 2)
+        halted = near & (state.v_mps[:, pair] < 0.5)
+        st = mem["stopped_t"]
+        mem["stopped_t"] = st = np.where(halted & ~np.isfinite(st), now, st)
+        first = mem["decision"] == 1  # (B, S)
+        done = np.isfinite(st) & (now >= st + mem["dwell_s"])
+        leader_clear = np.where(
+            first,
+            state.s_m[:, pair[:, 0]] > self.clear[:, 0],
+            state.s_m[:, pair[:, 1]] > self.clear[:, 1],
+        )
+        ct = mem["clear_t"]
+        mem["clear_t"] = ct = np.where(leader_clear & ~np.isfinite(ct), now, ct)
+        after = now >= ct + mem["follow_s"]
+        goes_first = np.stack([first, ~first], axis=-1)
+        mem["released"] = released = released | (done & (goes_first | after[..., None]))
+        where = ~released.reshape(released.shape[0], -1)
+        hold_many(controls, state, *self.flat, where)
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:

@@ -72,6 +72,13 @@ class CutInController:
         state.mem["dur"] = rng.uniform(3.0, 5.0, b)
         state.mem["started"] = np.zeros(b, dtype=bool)
 
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> _CutInGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        return _CutInGroup(plans, views, offsets, t0)
+
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Who follows whom as the cutter moves across."""
         if t < CURRENT:
@@ -94,6 +101,63 @@ class CutInController:
         if self.cutter_follower >= 0:
             controls.leader[:, self.cutter_follower] = np.where(
                 progress >= 0.7, self.cutter_leader, self.cutter
+            )
+
+
+class _CutInGroup:
+    """`CutInController.control` for several scenes at once (the same numbers).
+
+    Global agent indices and scene-local leader values as arrays over the scenes S; from the
+    current step on, the scenes' mem arrays stacked to (B, S).
+    """
+
+    def __init__(
+        self, plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> None:
+        ctls: list[CutInController] = []
+        for p in plans:
+            assert isinstance(p.controller, CutInController)
+            ctls.append(p.controller)
+        off = offsets.astype(np.int64)
+        self.cutter_g = off + np.array([c.cutter for c in ctls])
+        self.ego_g = off + np.array([c.ego for c in ctls])
+        self.cutter_l = np.array([c.cutter for c in ctls])
+        self.cutter_leader_l = np.array([c.cutter_leader for c in ctls])
+        self.ego_leader_l = np.array([c.ego_leader for c in ctls])
+        self.shift = np.array([c.shift_m for c in ctls])
+        self.has_f = np.array([c.cutter_follower >= 0 for c in ctls])
+        self.follower_g = (off + np.array([c.cutter_follower for c in ctls]))[self.has_f]
+        self.views = views
+        self.mem: dict[str, np.ndarray] | None = None
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """Who follows whom as each cutter moves across."""
+        if t < CURRENT:
+            return
+        if self.mem is None:
+            keys = ("decision", "t0", "dur", "started")
+            self.mem = {k: np.stack([v.mem[k] for v in self.views], axis=1) for k in keys}
+        mem = self.mem
+        cut = mem["decision"] == 1
+        start = cut & ~mem["started"] & (t * DT_S >= mem["t0"])
+        if start.any():
+            length = np.maximum(mem["dur"] * state.v_mps[:, self.cutter_g], 30.0)
+            state.start_lane_changes(self.cutter_g, start, length, self.shift)
+            for k in np.flatnonzero(start.any(axis=0)).tolist():
+                self.views[k].lane_changes = True
+            mem["started"] = mem["started"] | start
+        started = mem["started"]
+        progress = np.where(started, state.progress_cols(self.cutter_g) + 1e-9, 0.0)
+        leader = controls.leader
+        leader[:, self.ego_g] = np.where(progress > 0.0, self.cutter_l, self.ego_leader_l)
+        leader[:, self.cutter_g] = np.where(
+            progress >= 0.5, self.ego_leader_l, self.cutter_leader_l
+        )
+        if self.follower_g.size:
+            leader[:, self.follower_g] = np.where(
+                progress[:, self.has_f] >= 0.7,
+                self.cutter_leader_l[self.has_f],
+                self.cutter_l[self.has_f],
             )
 
 

@@ -34,6 +34,7 @@ from synth.neighbours import (
 from synth.rules import (
     HCM_LEFT_FROM_MAJOR_S,
     Conflict,
+    WaitYieldGroup,
     Yielders,
     conflict,
     draw_gap_decision,
@@ -82,6 +83,32 @@ class LeftTurnController:
         draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.2, 1.0))
         state.mem["all_clear"] = np.zeros(state.batch, dtype=bool)
         redraw_speed(state, rng, [self.turner])
+
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> WaitYieldGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        ctls: list[LeftTurnController] = []
+        for p in plans:
+            assert isinstance(p.controller, LeftTurnController)
+            ctls.append(p.controller)
+        return WaitYieldGroup(
+            views,
+            offsets,
+            [
+                (c.turner, c.stop_s_m, p.agents[c.turner].size_m[0])
+                for p, c in zip(plans, ctls, strict=True)
+            ],
+            [c.oncoming for c in ctls],
+            [c.conflicts for c in ctls],
+            [[p.agents[i].size_m[0] for i in c.oncoming] for p, c in zip(plans, ctls, strict=True)],
+            [HCM_LEFT_FROM_MAJOR_S] * len(ctls),
+            [
+                (c.turner_followers[0], c.follower_release_m) if c.turner_followers else None
+                for c in ctls
+            ],
+        )
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Signals, the turner's wait and release, the oncoming traffic's yielding."""

@@ -29,7 +29,7 @@ from synth.neighbours import (
     sidewalk_walkers,
     vehicle,
 )
-from synth.rules import hold, logistic
+from synth.rules import hold, hold_many, logistic
 from synth.scene import CURRENT, AgentSpec, Rollout, ScenePlan
 
 NAME = "merge"
@@ -76,6 +76,13 @@ class MergeController:
         state.v_des_mps[:, self.ego] = np.where(ahead, v_e * rng.uniform(0.8, 0.9, b), v_e)
         state.mem["started"] = np.zeros(b, dtype=bool)
         state.mem["margin_s"] = rng.uniform(1.0, 2.0, b)
+
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> _MergeGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        return _MergeGroup(plans, views, offsets, t0)
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """When the merger moves across, and who follows whom."""
@@ -135,6 +142,103 @@ class MergeController:
 
     def _roles(self) -> list[int]:
         return [self.merger, self.ego] + ([self.ego_follower] if self.ego_follower >= 0 else [])
+
+
+class _MergeGroup:
+    """`MergeController.control` for several scenes at once (the same numbers).
+
+    Global agent indices, scene-local leader values and constants as arrays over the scenes
+    S; from the current step on, the scenes' mem arrays stacked to (B, S), and per scene
+    whether who follows whom is settled (`final_leaders` of the one-scene rules).
+    """
+
+    def __init__(
+        self, plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> None:
+        ctls: list[MergeController] = []
+        for p in plans:
+            assert isinstance(p.controller, MergeController)
+            ctls.append(p.controller)
+        off = offsets.astype(np.int64)
+
+        def length(p: ScenePlan, i: int) -> float:
+            return p.agents[i].size_m[0] if i >= 0 else 0.0
+
+        self.merger_l = np.array([c.merger for c in ctls])
+        self.ego_l = np.array([c.ego for c in ctls])
+        self.ego_leader_l = np.array([c.ego_leader for c in ctls])
+        self.merger_g, self.ego_g = off + self.merger_l, off + self.ego_l
+        self.has_f = np.array([c.ego_follower >= 0 for c in ctls])
+        self.fol_g = (off + np.array([c.ego_follower for c in ctls]))[self.has_f]
+        pairs = list(zip(plans, ctls, strict=True))
+        self.lm = np.array([length(p, c.merger) for p, c in pairs])
+        self.le = np.array([length(p, c.ego) for p, c in pairs])
+        self.lf = np.array([length(p, c.ego_follower) for p, c in pairs])[self.has_f]
+        self.half_m = np.array([0.5 * length(p, c.merger) for p, c in pairs])
+        self.b2 = np.array([2 * p.agents[c.merger].idm.b_comf_mps2 for p, c in pairs])
+        self.ramp_end = np.array([c.ramp_end_m for c in ctls])
+        self.shift = np.array([c.shift_m for c in ctls])
+        self.views = views
+        self.mem: dict[str, np.ndarray] | None = None
+        self.settled = np.zeros(len(plans), dtype=bool)
+        self.final: dict[str, np.ndarray] = {}
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """When each merger moves across, and who follows whom."""
+        if t < CURRENT:  # far from the lane end in the past: nothing to decide yet
+            return
+        if self.mem is None:
+            keys = ("decision", "started", "margin_s")
+            self.mem = {k: np.stack([v.mem[k] for v in self.views], axis=1) for k in keys}
+        mem, hf = self.mem, self.has_f
+        ahead = mem["decision"] == 1
+        s, v = state.s_m, state.v_mps
+        s_m, s_e = s[:, self.merger_g], s[:, self.ego_g]
+        lag = (s_e - 0.5 * self.le) - (s_m + 0.5 * self.lm)
+        started = mem["started"]
+        if not started.all():
+            v_e = np.maximum(v[:, self.ego_g], 1.0)
+            lead = (s_m - 0.5 * self.lm) - (s_e + 0.5 * self.le)
+            ok_ahead = ahead & (lead >= 0.5 * v_e * mem["margin_s"])
+            ok_behind = ~ahead & (lag >= 0.5 * v_e * mem["margin_s"])
+            if self.fol_g.size:
+                gap_f = (s_m[:, hf] - 0.5 * self.lm[hf]) - (s[:, self.fol_g] + 0.5 * self.lf)
+                ok_behind[:, hf] &= gap_f >= 0.5 * np.maximum(v[:, self.fol_g], 1.0)
+            start = ~started & (ok_ahead | ok_behind)
+            if start.any():
+                length = np.maximum(LANE_CHANGE_S * v[:, self.merger_g], 30.0)
+                state.start_lane_changes(self.merger_g, start, length, self.shift)
+                for k in np.flatnonzero(start.any(axis=0)).tolist():
+                    self.views[k].lane_changes = True
+            mem["started"] = started = started | start
+            v_m = v[:, self.merger_g]
+            reach = s_m + self.half_m + v_m**2 / self.b2 + 10.0
+            where = ~started & (reach >= self.ramp_end)
+            hold_many(controls, state, self.merger_g, self.ramp_end, self.half_m, where)
+        progress = np.where(started, state.progress_cols(self.merger_g) + 1e-9, 0.0)
+        leader = controls.leader
+        behind_lead = np.where(lag >= 0.0, self.ego_l, -1)
+        lead_m = np.where(ahead, self.ego_leader_l, behind_lead)
+        lead_e = np.where(ahead & started, self.merger_l, self.ego_leader_l)
+        lead_f = np.where(
+            ~ahead[:, hf] & (progress[:, hf] > 0.0), self.merger_l[hf], self.ego_l[hf]
+        )
+        if self.settled.any():  # settled scenes keep the leaders they had when all were across
+            done, done_f = self.settled, self.settled[hf]
+            lead_m[:, done] = self.final["m"][:, done]
+            lead_e[:, done] = self.final["e"][:, done]
+            lead_f[:, done_f] = self.final["f"][:, done_f]
+        leader[:, self.merger_g], leader[:, self.ego_g] = lead_m, lead_e
+        if self.fol_g.size:
+            leader[:, self.fol_g] = lead_f
+        new = ~self.settled & started.all(axis=0) & (progress >= 1.0).all(axis=0)
+        if new.any():
+            if not self.final:
+                self.final = {"m": lead_m.copy(), "e": lead_e.copy(), "f": lead_f.copy()}
+            self.final["m"][:, new] = lead_m[:, new]
+            self.final["e"][:, new] = lead_e[:, new]
+            self.final["f"][:, new[hf]] = lead_f[:, new[hf]]
+            self.settled |= new
 
 
 def plan(rng: np.random.Generator) -> ScenePlan:

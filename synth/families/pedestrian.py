@@ -47,6 +47,7 @@ from synth.neighbours import (
 from synth.paths import Path, line
 from synth.rules import (
     Conflict,
+    WaitYieldGroup,
     Yielders,
     conflict,
     draw_gap_decision,
@@ -100,6 +101,29 @@ class PedestrianController:
         """Draw cross/wait, the reaction time and the crossing speed."""
         draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.3, 1.5))
         state.v_des_mps[:, self.ped] = self.walk_mps * rng.uniform(0.9, 1.1, state.batch)
+
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> WaitYieldGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        ctls: list[PedestrianController] = []
+        for p in plans:
+            assert isinstance(p.controller, PedestrianController)
+            ctls.append(p.controller)
+        return WaitYieldGroup(
+            views,
+            offsets,
+            [
+                (c.ped, c.kerb_s_m, p.agents[c.ped].size_m[0])
+                for p, c in zip(plans, ctls, strict=True)
+            ],
+            [c.vehicles for c in ctls],
+            [c.conflicts for c in ctls],
+            [[p.agents[i].size_m[0] for i in c.vehicles] for p, c in zip(plans, ctls, strict=True)],
+            [c.t_c_s for c in ctls],
+            [None] * len(ctls),
+        )
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Hold and release the pedestrian; make vehicles yield to a crossing one."""
