@@ -414,9 +414,10 @@ def rollout_many(
     return out
 
 
-RESIM_GROUP: Final[int] = 8
-"""Scenes whose K re-simulations share one (K, A) state: one numpy step serves them all,
-while the state stays small (K = 64 x 8 scenes x 20 agents x 91 steps: about 7 MB an array)."""
+RESIM_GROUP: Final[int] = 32
+"""Scenes whose K re-simulations share one (K, A) state (a whole chunk of the generator): one
+numpy step and one grouped controller call serve them all (K = 64 x 32 scenes x 20 agents
+x 91 steps: about 30 MB an array)."""
 
 
 def _resimulate(

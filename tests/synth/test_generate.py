@@ -59,6 +59,20 @@ def test_a_scene_depends_only_on_seed_and_index() -> None:
     assert not np.array_equal(other_seed.scenario.tracks.xyz_m, alone.scenario.tracks.xyz_m)
 
 
+def test_a_scene_does_not_depend_on_its_batch_companions() -> None:
+    # Two scenes of every family in one batch: each family's controller steps both at once
+    # (ControllerGroup), and their re-simulations share one state; alone, a scene is the same.
+    batch = generate_scenes(4, list(range(2 * len(FAMS))), FAMS, resamples=3)
+    for i in (0, 3, 6, 9):
+        alone = generate_scene(4, i, FAMS, resamples=3)
+        assert encode(alone.scenario, SourceFormat.SCENARIO) == encode(
+            batch[i].scenario, SourceFormat.SCENARIO
+        ), i
+        assert alone.futures is not None and batch[i].futures is not None
+        np.testing.assert_array_equal(alone.futures.futures_xy_m, batch[i].futures.futures_xy_m)
+        np.testing.assert_array_equal(alone.futures.decisions, batch[i].futures.decisions)
+
+
 def test_fast_encoder_writes_the_reference_encoders_bytes() -> None:
     scenes = [g.scenario for g in generate_scenes(0, list(range(len(FAMS))), FAMS)]
     scenes += [build_scenario(kind, 1) for kind in ("left_turn", "pedestrian", "free_flow")]
