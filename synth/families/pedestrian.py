@@ -323,7 +323,10 @@ def _plan_turning(rng: np.random.Generator, right: bool) -> ScenePlan:
         r = j.route(arm, "straight", int(rng.integers(0, lanes)))
         first = vehicle(rng, r.path, 0.0, float(rng.uniform(0.0, 6.0)), float(rng.uniform(8, 12)))
         first.s0_m = r.stop_s_m - 0.5 * first.size_m[0] - float(rng.uniform(0.5, 20.0))
-        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * (r.stop_s_m - first.s0_m))))
+        # Slow enough to stop its front at the line at 1.5 m/s^2 (a red-light queue that
+        # cannot stop would run the red into the junction).
+        front_gap = r.stop_s_m - first.s0_m - 0.5 * first.size_m[0]
+        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * front_gap)))
         agents.append(first)
         idx = [len(agents) - 1] + queue_behind(
             agents, rng, len(agents) - 1, int(rng.integers(0, 3))
