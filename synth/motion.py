@@ -108,6 +108,37 @@ class SimState:
         self.lc_len_m[:, agent] = np.where(where, length_m, self.lc_len_m[:, agent])
         self.lane_changes = True
 
+    def start_lane_changes(
+        self, cols: np.ndarray, where: np.ndarray, length_m: np.ndarray, to_m: np.ndarray
+    ) -> None:
+        """`start_lane_change` for distinct agents `cols` (N,) at once: where, length (B, N).
+
+        Used on a state shared by several scenes, whose `lane_changes` flags the caller sets on
+        the scenes' views. The offset it starts from is `lateral_cols`, which is exactly 0
+        where no lane change ever ran (what `start_lane_change` assumes without the flag).
+        """
+        now = self.lateral_cols(cols)
+        self.lc_d0_m[:, cols] = np.where(where, now, self.lc_d0_m[:, cols])
+        self.lc_d1_m[:, cols] = np.where(where, to_m, self.lc_d1_m[:, cols])
+        self.lc_s0_m[:, cols] = np.where(where, self.s_m[:, cols], self.lc_s0_m[:, cols])
+        self.lc_len_m[:, cols] = np.where(where, length_m, self.lc_len_m[:, cols])
+
+    def lateral_cols(self, cols: np.ndarray) -> np.ndarray:
+        """(B, N) `lateral_m` of the agents `cols` only."""
+        s0 = self.lc_s0_m[:, cols]
+        with np.errstate(invalid="ignore"):
+            u = np.minimum(np.maximum((self.s_m[:, cols] - s0) / self.lc_len_m[:, cols], 0.0), 1.0)
+        u = np.where(np.isfinite(s0), u, 0.0)
+        smooth = u * u * u * (10.0 + u * (-15.0 + 6.0 * u))
+        d0 = self.lc_d0_m[:, cols]
+        return d0 + (self.lc_d1_m[:, cols] - d0) * smooth
+
+    def progress_cols(self, cols: np.ndarray) -> np.ndarray:
+        """(B, N) `lane_change_progress` of the agents `cols`."""
+        s0 = self.lc_s0_m[:, cols]
+        u = (self.s_m[:, cols] - s0) / self.lc_len_m[:, cols]
+        return np.where(np.isfinite(s0), np.clip(u, 0.0, 1.0), 0.0)
+
     def lane_change_progress(self, agent: int) -> np.ndarray:
         """(B,) fraction of `agent`'s lane change done (0 before or without one)."""
         u = (self.s_m[:, agent] - self.lc_s0_m[:, agent]) / self.lc_len_m[:, agent]
@@ -158,12 +189,17 @@ class SpeedProfile:
 
     def __init__(self, paths: list[Path], b_comf_mps2: np.ndarray, ahead_m: float = 200.0) -> None:
         caps, offsets, sizes = [], [0], []
+        local_of: dict[int, tuple[np.ndarray, bool]] = {}  # queues share their leader's path
         for path, b in zip(paths, b_comf_mps2.tolist(), strict=True):
-            grid = np.arange(0.0, path.length_m + ahead_m, PROFILE_STEP_M)
-            kappa = np.interp(grid, path.s_m, path.curvature(), right=0.0)
-            kappa[:-1] = np.maximum(kappa[:-1], kappa[1:])  # peaks between grid points
-            kappa[1:] = np.maximum(kappa[1:], kappa[:-1])
-            local = np.sqrt(A_LAT_MAX_MPS2 / np.maximum(kappa, 1e-4))
+            key = id(path)
+            if key not in local_of:
+                local_of[key] = _local_caps(path, ahead_m)
+            local, flat = local_of[key]
+            if flat:  # no curve: the cap is the same everywhere, nothing to brake for
+                caps.append(local)
+                sizes.append(local.size)
+                offsets.append(offsets[-1] + local.size)
+                continue
             # Backward pass: v(s)^2 <= v(s + ds)^2 + 2 b ds.
             # v(s_i)^2 = min_j (v_local(s_j)^2 + 2 b (s_j - s_i)): a reversed running minimum.
             # Half the comfortable deceleration: drivers ease into a curve early.
@@ -181,6 +217,16 @@ class SpeedProfile:
         """(B, A) speed caps at arc lengths (B, A)."""
         idx = np.clip(np.floor(s_m).astype(np.int64), 0, self._last[None, :])
         return self._caps[self._offsets[None, :] + idx]
+
+
+def _local_caps(path: Path, ahead_m: float) -> tuple[np.ndarray, bool]:
+    """Speed allowed by the curvature alone on the 1 m grid, and whether it is constant."""
+    grid = np.arange(0.0, path.length_m + ahead_m, PROFILE_STEP_M)
+    kappa = np.interp(grid, path.s_m, path.curvature(), right=0.0)
+    kappa[:-1] = np.maximum(kappa[:-1], kappa[1:])  # peaks between grid points
+    kappa[1:] = np.maximum(kappa[1:], kappa[:-1])
+    local = np.sqrt(A_LAT_MAX_MPS2 / np.maximum(kappa, 1e-4))
+    return local, bool(local.min() == local.max())
 
 
 @dataclass

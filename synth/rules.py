@@ -62,15 +62,62 @@ def hold_many(
     agents: np.ndarray,
     front_m: np.ndarray,
     half_length_m: np.ndarray,
+    where: np.ndarray | bool = True,
 ) -> None:
-    """`hold` for several agents at once (every rollout): agents (N,), front_m (N,)."""
+    """`hold` for several distinct agents at once.
+
+    Args:
+        controls: the step's controls (stop positions updated).
+        state: the state.
+        agents: (N,) agent indices, all different.
+        front_m: (N,) stop positions of their fronts.
+        half_length_m: (N,) their half lengths.
+        where: (B, N) rollouts and agents to hold (default all).
+    """
     if agents.size == 0:
         return
     front = state.s_m[:, agents] + half_length_m
     cur = controls.stop_front_m[:, agents]
     controls.stop_front_m[:, agents] = np.where(
-        front <= front_m + 0.5, np.minimum(cur, front_m), cur
+        (front <= front_m + 0.5) & where, np.minimum(cur, front_m), cur
     )
+
+
+@dataclass(frozen=True)
+class Yielders:
+    """Agents that yield to one crossing agent, as arrays (one numpy step for all of them).
+
+    Attributes:
+        agents: (N,) the yielding agents (path b of each conflict).
+        clear_a_m: (N,) where the crossing agent no longer blocks each of them.
+        hold_b_m: (N,) where each of them holds its front.
+        half_length_m: (N,) their half lengths.
+    """
+
+    agents: np.ndarray
+    clear_a_m: np.ndarray
+    hold_b_m: np.ndarray
+    half_length_m: np.ndarray
+
+    @staticmethod
+    def of(agents: list[int], conflicts: list[Conflict], lengths_m: list[float]) -> Yielders:
+        """Make the arrays from agent indices, their conflicts and their box lengths."""
+        return Yielders(
+            np.asarray(agents, dtype=np.int64),
+            np.array([c.clear_a_m for c in conflicts]),
+            np.array([c.hold_b_m for c in conflicts]),
+            0.5 * np.asarray(lengths_m, dtype=np.float64),
+        )
+
+    def yield_to(
+        self, controls: Controls, state: SimState, crosser: int, active: np.ndarray
+    ) -> np.ndarray:
+        """Hold the yielders the crosser has not cleared where `active` (B,); (B,) all clear."""
+        gone = state.s_m[:, crosser, None] > self.clear_a_m  # (B, N)
+        busy = active[:, None] & ~gone
+        if busy.any():
+            hold_many(controls, state, self.agents, self.hold_b_m, self.half_length_m, busy)
+        return np.asarray(gone.all(axis=1))
 
 
 def time_to(state: SimState, agent: int, s_m: float) -> np.ndarray:
@@ -192,7 +239,150 @@ def release_after_gap(
     clear_t = mem["clear_t"]
     mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now_s, clear_t)
     start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
-    gap_ok = np.ones(state.batch, dtype=bool)
-    for agent, c in zip(others[1:], conflicts[1:], strict=True):
-        gap_ok &= passed(state, agent, c.clear_b_m) | (time_to(state, agent, c.s_b_m) >= gap_s)
+    if len(others) < 2:
+        return now_s >= start
+    rest = np.asarray(others[1:])
+    s, v = state.s_m[:, rest], state.v_mps[:, rest]  # (B, N)
+    clear_b = np.array([c.clear_b_m for c in conflicts[1:]])
+    at_b = np.array([c.s_b_m for c in conflicts[1:]])
+    # Each later agent has passed its conflict, or is at least gap_s away (`time_to`).
+    away = np.maximum(at_b - s, 0.0) / np.maximum(v, 0.5) >= gap_s
+    gap_ok = ((s > clear_b) | away).all(axis=1)
     return (now_s >= start) & (go | gap_ok)
+
+
+@dataclass(frozen=True)
+class GapReleaseGroup:
+    """`release_after_gap` for S scenes at once, their later agents flattened to M columns.
+
+    Attributes:
+        ego: (S,) global index of each scene's ego (others[0]).
+        ego_clear_b_m: (S,) where the ego has cleared its conflict.
+        rest: (M,) global indices of the later agents of every scene.
+        rest_scene: (M, S) float one-hot: which scene each later agent belongs to.
+        rest_clear_b_m, rest_at_b_m: (M,) their clear and conflict positions.
+        rest_gap_s: (M,) the gap each of them must leave (its scene's gap_s).
+    """
+
+    ego: np.ndarray
+    ego_clear_b_m: np.ndarray
+    rest: np.ndarray
+    rest_scene: np.ndarray
+    rest_clear_b_m: np.ndarray
+    rest_at_b_m: np.ndarray
+    rest_gap_s: np.ndarray
+
+    @staticmethod
+    def of(
+        offsets: np.ndarray,
+        others: list[list[int]],
+        conflicts: list[list[Conflict]],
+        gaps_s: list[float],
+    ) -> GapReleaseGroup:
+        """Build from each scene's agent offset, `others`, `conflicts` and gap."""
+        off = offsets.astype(np.int64).tolist()
+        rest = [o + a for o, oth in zip(off, others, strict=True) for a in oth[1:]]
+        scene = [k for k, oth in enumerate(others) for _ in oth[1:]]
+        onehot = np.zeros((len(rest), len(others)))
+        onehot[np.arange(len(rest)), scene] = 1.0
+        later = [c for cs in conflicts for c in cs[1:]]
+        return GapReleaseGroup(
+            np.array([o + oth[0] for o, oth in zip(off, others, strict=True)], dtype=np.int64),
+            np.array([cs[0].clear_b_m for cs in conflicts]),
+            np.asarray(rest, dtype=np.int64),
+            onehot,
+            np.array([c.clear_b_m for c in later]),
+            np.array([c.s_b_m for c in later]),
+            np.array([gaps_s[k] for k in scene]),
+        )
+
+    def release(self, state: SimState, mem: dict[str, np.ndarray], now_s: float) -> np.ndarray:
+        """(B, S) where each scene's waiting agent may go (mem arrays (B, S), as one scene's)."""
+        go = mem["decision"] == 1
+        ego_clear = state.s_m[:, self.ego] > self.ego_clear_b_m
+        clear_t = mem["clear_t"]
+        mem["clear_t"] = np.where(ego_clear & ~np.isfinite(clear_t), now_s, clear_t)
+        start = np.where(go, CURRENT * DT_S, mem["clear_t"]) + mem["react_s"]
+        if self.rest.size == 0:
+            return np.asarray(now_s >= start)
+        s, v = state.s_m[:, self.rest], state.v_mps[:, self.rest]  # (B, M)
+        away = np.maximum(self.rest_at_b_m - s, 0.0) / np.maximum(v, 0.5) >= self.rest_gap_s
+        blocking = ~((s > self.rest_clear_b_m) | away)
+        gap_ok = (blocking.astype(np.float64) @ self.rest_scene) == 0.0
+        return (now_s >= start) & (go | gap_ok)
+
+
+class WaitYieldGroup:
+    """The wait / go / yield rules of `left_turn` and `pedestrian` for S scenes at once.
+
+    Per scene: a waiting agent held at `hold_s_m` in the past and until `release_after_gap`
+    lets it go; vehicles that yield to it once released (`Yielders`); optionally the first
+    follower of the waiting agent, which follows it until it is past `release_m`. The same
+    numbers as the scenes' own controllers, in one numpy step per step for all of them.
+    """
+
+    def __init__(
+        self,
+        views: list[SimState],
+        offsets: np.ndarray,
+        waiters: list[tuple[int, float, float]],
+        others: list[list[int]],
+        conflicts: list[list[Conflict]],
+        lengths_m: list[list[float]],
+        gaps_s: list[float],
+        followers: list[tuple[int, float] | None],
+    ) -> None:
+        """Gather the scenes.
+
+        Args:
+            views: each scene's state view (its mem holds the decision from the current step).
+            offsets: (S,) offset of each scene's agents on the shared agent axis.
+            waiters: per scene (waiting agent, its hold position, its box length).
+            others: per scene the agents it waits for, the ego first (`release_after_gap`).
+            conflicts: per scene the waiting agent's conflict with each of `others`.
+            lengths_m: per scene the box lengths of `others` (they yield to it).
+            gaps_s: per scene the gap the later agents must leave.
+            followers: per scene (first follower, release position) or None.
+        """
+        off = offsets.astype(np.int64)
+        self.views = views
+        self.waiter_l = np.array([w[0] for w in waiters], dtype=np.int64)
+        self.waiter_g = off + self.waiter_l
+        self.hold_s = np.array([w[1] for w in waiters])
+        self.half = 0.5 * np.array([w[2] for w in waiters])
+        self.gap = GapReleaseGroup.of(offsets, others, conflicts, gaps_s)
+        scene = [k for k, oth in enumerate(others) for _ in oth]
+        self.y_scene = np.asarray(scene, dtype=np.int64)
+        self.y_agents = np.array(
+            [o + a for o, oth in zip(off.tolist(), others, strict=True) for a in oth],
+            dtype=np.int64,
+        )
+        flat = [c for cs in conflicts for c in cs]
+        self.y_clear_a = np.array([c.clear_a_m for c in flat])
+        self.y_hold_b = np.array([c.hold_b_m for c in flat])
+        self.y_half = 0.5 * np.array([x for ls in lengths_m for x in ls])
+        has = [k for k, f in enumerate(followers) if f is not None]
+        self.f_scene = np.asarray(has, dtype=np.int64)
+        self.f_agents = np.array([off[k] + followers[k][0] for k in has], dtype=np.int64)  # type: ignore[index]
+        self.f_release = np.array([followers[k][1] for k in has])  # type: ignore[index]
+        self.mem: dict[str, np.ndarray] | None = None
+
+    def control(self, t: int, state: SimState, controls: Controls) -> None:
+        """Hold and release the waiting agents; the others yield to released ones."""
+        if t < CURRENT:
+            hold_many(controls, state, self.waiter_g, self.hold_s, self.half)
+            return
+        if self.mem is None:
+            keys = ("decision", "react_s", "released", "clear_t")
+            self.mem = {k: np.stack([v.mem[k] for v in self.views], axis=1) for k in keys}
+        mem = self.mem
+        released = mem["released"] | self.gap.release(state, mem, t * DT_S)
+        mem["released"] = released
+        hold_many(controls, state, self.waiter_g, self.hold_s, self.half, ~released)
+        gone = state.s_m[:, self.waiter_g[self.y_scene]] > self.y_clear_a  # (B, M)
+        busy = released[:, self.y_scene] & ~gone
+        if busy.any():
+            hold_many(controls, state, self.y_agents, self.y_hold_b, self.y_half, busy)
+        if self.f_agents.size:
+            past = state.s_m[:, self.waiter_g[self.f_scene]] > self.f_release
+            controls.leader[:, self.f_agents] = np.where(past, -1, self.waiter_l[self.f_scene])

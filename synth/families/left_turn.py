@@ -14,7 +14,7 @@ ego has cleared the conflict point, then for a gap of 4.1 s in the rest of the o
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,8 @@ from synth.neighbours import (
 from synth.rules import (
     HCM_LEFT_FROM_MAJOR_S,
     Conflict,
+    WaitYieldGroup,
+    Yielders,
     conflict,
     draw_gap_decision,
     hold,
@@ -64,6 +66,7 @@ class LeftTurnController:
     follower_release_m: float
     red_queues: list[tuple[int, float]]  # (agent, stop line s): held by the engine
     outcomes: tuple[str, ...] = OUTCOMES
+    _yielders: Yielders | None = field(default=None, init=False, repr=False)
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
         """P(yield), P(go) from the ego's time to the conflict point."""
@@ -80,6 +83,32 @@ class LeftTurnController:
         draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.2, 1.0))
         state.mem["all_clear"] = np.zeros(state.batch, dtype=bool)
         redraw_speed(state, rng, [self.turner])
+
+    @staticmethod
+    def group(
+        plans: list[ScenePlan], views: list[SimState], offsets: np.ndarray, t0: int
+    ) -> WaitYieldGroup:
+        """Make the rules of several scenes at once (`synth.scene.ControllerGroup`)."""
+        ctls: list[LeftTurnController] = []
+        for p in plans:
+            assert isinstance(p.controller, LeftTurnController)
+            ctls.append(p.controller)
+        return WaitYieldGroup(
+            views,
+            offsets,
+            [
+                (c.turner, c.stop_s_m, p.agents[c.turner].size_m[0])
+                for p, c in zip(plans, ctls, strict=True)
+            ],
+            [c.oncoming for c in ctls],
+            [c.conflicts for c in ctls],
+            [[p.agents[i].size_m[0] for i in c.oncoming] for p, c in zip(plans, ctls, strict=True)],
+            [HCM_LEFT_FROM_MAJOR_S] * len(ctls),
+            [
+                (c.turner_followers[0], c.follower_release_m) if c.turner_followers else None
+                for c in ctls
+            ],
+        )
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
         """Signals, the turner's wait and release, the oncoming traffic's yielding."""
@@ -98,13 +127,12 @@ class LeftTurnController:
             hold(controls, state, self.turner, self.stop_s_m, lt, ~mem["released"])
         # Oncoming agents yield to a released turner that has not cleared their path.
         if not mem.get("all_clear", np.zeros(1, dtype=bool)).all():
-            turner_in = mem["released"]
-            cleared = np.ones(state.batch, dtype=bool)
-            for agent, c in zip(self.oncoming, self.conflicts, strict=True):
-                gone = passed(state, self.turner, c.clear_a_m)
-                cleared &= gone
-                hold(controls, state, agent, c.hold_b_m, agents[agent].size_m[0], turner_in & ~gone)
-            mem["all_clear"] = cleared
+            if self._yielders is None:
+                lengths = [agents[i].size_m[0] for i in self.oncoming]
+                self._yielders = Yielders.of(self.oncoming, self.conflicts, lengths)
+            mem["all_clear"] = self._yielders.yield_to(
+                controls, state, self.turner, mem["released"]
+            )
         # The turner's followers (going straight) wait behind it until it has turned away.
         if self.turner_followers:
             gone = passed(state, self.turner, self.follower_release_m)
@@ -150,7 +178,10 @@ def plan(rng: np.random.Generator) -> ScenePlan:
         n = int(rng.integers(1, 4))
         first = vehicle(rng, r.path, 0.0, float(rng.uniform(0.0, 6.0)), float(rng.uniform(8, 12)))
         first.s0_m = r.stop_s_m - 0.5 * first.size_m[0] - float(rng.uniform(0.5, 20.0))
-        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * (r.stop_s_m - first.s0_m))))
+        # Slow enough to stop its front at the line at 1.5 m/s^2 (a red-light queue that
+        # cannot stop would run the red into the junction).
+        front_gap = r.stop_s_m - first.s0_m - 0.5 * first.size_m[0]
+        first.v0_mps = min(first.v0_mps, float(np.sqrt(2 * 1.5 * front_gap)))
         agents.append(first)
         idx = [len(agents) - 1] + queue_behind(agents, rng, len(agents) - 1, n - 1)
         red_queues += [(i, r.stop_s_m) for i in idx]
