@@ -1,8 +1,10 @@
 """Arrow schema of the sample shards, conversion samples <-> Arrow, and the file metadata.
 
 Column layout and meaning are documented in docs/schema.md; bump SCHEMA_VERSION whenever a
-column is added, removed or changes meaning, so that readers reject shards they would
-misread.
+column is added, removed or changes meaning or storage, so that readers reject shards they
+would misread. Version 2 stores the tensor columns as `rap.tensor` (fixed-size binary rows,
+`preprocess.shards.tensor`) instead of Arrow's fixed-shape tensor (fixed-size lists): same
+arrays, written about 5x faster.
 """
 
 from __future__ import annotations
@@ -18,9 +20,10 @@ import pyarrow.parquet as pq
 
 from preprocess.build.samples import NUM_AGENT_FEATURES, SampleArrays
 from preprocess.config import PreprocessConfig
+from preprocess.shards.tensor import TensorArray, TensorType, tensor_array
 from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS, WOMD_NUM_STEPS
 
-SCHEMA_VERSION: Final[int] = 1
+SCHEMA_VERSION: Final[int] = 2
 
 META_SCHEMA_VERSION: Final[bytes] = b"rap.schema_version"
 META_CONFIG: Final[bytes] = b"rap.config"
@@ -91,7 +94,7 @@ def arrow_schema(config: PreprocessConfig, source: dict[str, Any] | None = None)
         pa.field("record_index", pa.int32()),
     ]
     for name, (shape, dtype) in tensor_shapes(config).items():
-        fields_.append(pa.field(name, pa.fixed_shape_tensor(pa.from_numpy_dtype(dtype), shape)))
+        fields_.append(pa.field(name, TensorType(dtype, shape)))
     fields_.append(pa.field("frame_yaw_rad", pa.float64()))
     meta = {
         META_SCHEMA_VERSION: str(SCHEMA_VERSION).encode(),
@@ -103,8 +106,12 @@ def arrow_schema(config: PreprocessConfig, source: dict[str, Any] | None = None)
 
 
 def byte_stream_split_columns() -> list[str]:
-    """Parquet column paths of the float columns (BYTE_STREAM_SPLIT candidates)."""
-    return [c if c == "frame_yaw_rad" else f"{c}.list.element" for c in FLOAT_COLUMNS]
+    """Parquet column paths of the float columns that BYTE_STREAM_SPLIT applies to.
+
+    Only the float scalar: the tensor columns are fixed-size binary rows (`rap.tensor`), which
+    BYTE_STREAM_SPLIT would cut into one stream per byte of a whole row, not per float.
+    """
+    return ["frame_yaw_rad"]
 
 
 def to_record_batch(
@@ -131,23 +138,31 @@ def to_record_batch(
         "record_index": pa.array(np.repeat(np.asarray(record_indices, np.int32), counts)),
     }
     for name in TENSOR_COLUMNS:
-        arr = np.ascontiguousarray(np.concatenate([getattr(s, name) for s in samples]))
-        columns[name] = pa.FixedShapeTensorArray.from_numpy_ndarray(arr)
+        parts = [getattr(s, name) for s in samples]
+        columns[name] = tensor_array(parts[0] if len(parts) == 1 else np.concatenate(parts))
     columns["frame_yaw_rad"] = pa.array(np.concatenate([s.frame_yaw_rad for s in samples]))
     return pa.RecordBatch.from_arrays([columns[f.name] for f in schema], schema=schema)
 
 
 def column_to_numpy(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
-    """Convert a tensor or primitive column to one numpy array (N, *shape)."""
+    """Convert a tensor or primitive column to one numpy array (N, *shape).
+
+    Tensor columns: `rap.tensor` (the shards) or Arrow's fixed-shape tensor (other rap
+    tables, e.g. the synth futures), both zero-copy when the column has one chunk.
+    """
     chunks = column.chunks if isinstance(column, pa.ChunkedArray) else [column]
     parts = []
     for chunk in chunks:
-        if isinstance(chunk, pa.FixedShapeTensorArray):
+        if isinstance(chunk, TensorArray):
+            parts.append(chunk.to_numpy_ndarray())
+        elif isinstance(chunk, pa.FixedShapeTensorArray):
             parts.append(chunk.to_numpy_ndarray())
         else:
             parts.append(chunk.to_numpy(zero_copy_only=False))
     if not parts:
         typ = column.type
+        if isinstance(typ, TensorType):
+            return np.zeros((0, *typ.shape), typ.numpy_dtype)
         if isinstance(typ, pa.FixedShapeTensorType):
             return np.zeros((0, *typ.shape), typ.value_type.to_pandas_dtype())
         return np.zeros(0, typ.to_pandas_dtype())

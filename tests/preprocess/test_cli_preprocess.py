@@ -106,11 +106,12 @@ def test_inspect_rejects_wrong_schema_version(inputs: Path, tmp_path: Path) -> N
         == 0
     )
     table = pq.read_table(out / "a.tfrecord.parquet")
-    meta = {**table.schema.metadata, META_SCHEMA_VERSION: b"0"}
+    # Version 1: the shards of before the rap.tensor storage (fixed-size lists).
+    meta = {**table.schema.metadata, META_SCHEMA_VERSION: b"1"}
     pq.write_table(table.replace_schema_metadata(meta), out / "a.tfrecord.parquet")
     result = runner.invoke(app, ["inspect", str(out)])
     assert result.exit_code == 2
-    assert "shard schema version 0, this reader expects 1" in " ".join(result.output.split())
+    assert "shard schema version 1, this reader expects 2" in " ".join(result.output.split())
 
 
 def test_inspect_verify_names_a_corrupt_shard(inputs: Path, tmp_path: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -12,7 +13,13 @@ from preprocess.build.frames import wrap_angle
 from preprocess.config import PairMode, PreprocessConfig
 from preprocess.data.loader import RoleAssignment, iter_batches, load_samples
 from preprocess.pipeline import run_preprocess
-from preprocess.shards.schema import META_SCHEMA_VERSION, SchemaVersionError
+from preprocess.shards.schema import (
+    META_SCHEMA_VERSION,
+    SCHEMA_VERSION,
+    SchemaVersionError,
+    column_to_numpy,
+)
+from preprocess.shards.tensor import TensorType
 from preprocess.womd.tfrecord import write_records
 from tests.preprocess.scene_builders import make_scenario, scenario_to_proto_bytes
 
@@ -120,6 +127,27 @@ def test_wrong_schema_version_is_rejected_clearly(shard_dir: Path, tmp_path: Pat
     bad = tmp_path / "old.parquet"
     pq.write_table(table.replace_schema_metadata(meta), bad)
     with pytest.raises(
-        SchemaVersionError, match=r"old.parquet: shard schema version 999, this reader expects 1"
+        SchemaVersionError,
+        match=rf"old.parquet: shard schema version 999, this reader expects {SCHEMA_VERSION}",
     ):
         next(iter_batches(bad))
+
+
+def test_version_1_shard_is_rejected_clearly(shard_dir: Path, tmp_path: Path) -> None:
+    """A shard as schema version 1 wrote it: fixed-shape tensor (fixed-size list) columns."""
+    table = pq.read_table(shard_dir / "x.tfrecord.parquet")
+    columns = []
+    for name in table.column_names:
+        column = table.column(name)
+        if isinstance(column.type, TensorType):
+            values = np.ascontiguousarray(column_to_numpy(column))
+            column = pa.FixedShapeTensorArray.from_numpy_ndarray(values)
+        columns.append(column)
+    meta = {**table.schema.metadata, META_SCHEMA_VERSION: b"1"}
+    old = pa.table(dict(zip(table.column_names, columns, strict=True)))
+    pq.write_table(old.replace_schema_metadata(meta), tmp_path / "v1.parquet")
+    with pytest.raises(
+        SchemaVersionError,
+        match=r"v1.parquet: shard schema version 1, this reader expects 2; re-run `rap preprocess",
+    ):
+        next(iter_batches(tmp_path / "v1.parquet"))
