@@ -86,6 +86,15 @@ class MapChunks:
             np.ascontiguousarray(self.points_xy_m[..., 1]),
         )
 
+    @functools.cached_property
+    def x_far_m(self) -> np.ndarray:
+        """(C, K) x coordinates with +inf at invalid points (metres).
+
+        A squared distance through an inf is inf, so `chunk_distance2` takes its minimum
+        without masking the invalid points on every call (same values as masking).
+        """
+        return np.where(self.valid, self.xy_split[0], np.inf)
+
 
 def resample_polylines(
     points_xy_m: np.ndarray,
@@ -184,7 +193,7 @@ def chunk_polylines(
     valid = j < counts[feat][:, None]
     idx = offsets[feat][:, None] + np.minimum(j, counts[feat][:, None] - 1)
     pts = points_xy_m[idx] if points_xy_m.shape[0] else np.zeros((0, chunk_points, 2))
-    pts = np.where(valid[..., None], pts, 0.0)
+    pts.reshape(-1, 2)[~valid.ravel()] = 0.0  # np.where(valid, pts, 0.0) without a copy
     return pts, valid, feat.astype(np.int64)
 
 
@@ -281,10 +290,14 @@ def chunk_distance2(chunks: MapChunks, centre_xy_m: np.ndarray) -> np.ndarray:
     the chunks whose bounding box comes within the map radius was tried: in a WOMD scene
     most chunks do, and the gathers cost more than they save.)
     """
-    x, y = chunks.xy_split
+    x, y = chunks.x_far_m, chunks.xy_split[1]
     cx, cy = np.asarray(centre_xy_m, dtype=np.float64)
-    d2 = (x - cx) ** 2 + (y - cy) ** 2  # (C, K)
-    return np.where(chunks.valid, d2, np.inf).min(axis=1)
+    d2 = x - cx
+    d2 *= d2
+    dy = y - cy
+    dy *= dy
+    d2 += dy  # (C, K): (x - cx)^2 + (y - cy)^2, inf at invalid points
+    return d2.min(axis=1)
 
 
 def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> np.ndarray:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from preprocess.build.frames import points_to_local, wrap_angle
+from preprocess.build.frames import wrap_angle
 from preprocess.build.polylines import (
     MAX_RESAMPLED_POINTS,
     NO_SIGNAL,
@@ -181,8 +181,7 @@ def build_samples(scenario: Scenario, config: PreprocessConfig) -> tuple[SampleA
         ) from exc
     scene = _SceneCache(scenario, chunks, config)
     out = padded_samples(scenario, config, len(pairs))
-    for i, pair in enumerate(pairs):
-        _fill_sample(out, i, scene, pair, config)
+    _fill_samples(out, scene, pairs, config)
     return out, skips
 
 
@@ -269,35 +268,48 @@ class _SceneCache:
         return self._chunk_d2[track]
 
 
-def _fill_sample(
-    out: SampleArrays, i: int, scene: _SceneCache, pair: PairSelection, config: PreprocessConfig
+def _fill_samples(
+    out: SampleArrays, scene: _SceneCache, pairs: list[PairSelection], config: PreprocessConfig
 ) -> None:
-    """Write sample `i` of `out` (padding already in place): the pair, neighbours and map."""
+    """Write every sample of `out` (padding already in place): pairs, neighbours and map.
+
+    Vectorised over the samples: the (sample, row) entries of all samples are gathered and
+    transformed at once, as are the (sample, chunk) entries. Each value goes through the
+    same float64 operations in the same order as one sample at a time would (per entry:
+    subtract its sample's origin, rotate by its sample's yaw), hence the same bits.
+    """
     scenario = scene.scenario
     tracks = scenario.tracks
     cur = scenario.current_time_index
-    near = scene.neighbours
-    distances = (near.distance_m(pair.predicted_index), near.distance_m(pair.ego_index))
-    neighbours = near.rank(pair, np.minimum(*distances), config.max_neighbours)
-    rows = np.concatenate([[pair.predicted_index, pair.ego_index], neighbours]).astype(np.int64)
-    n_rows = rows.shape[0]
-    origin = tracks.xyz_m[pair.predicted_index, cur, :2].astype(np.float64)
-    yaw = float(tracks.heading_rad[pair.predicted_index, cur])
-    out.frame_origin_xy_m[i] = origin
-    out.frame_yaw_rad[i] = yaw
+    num = len(pairs)
+    predicted = np.fromiter((p.predicted_index for p in pairs), np.int64, num)
+    origin = tracks.xyz_m[predicted, cur, :2].astype(np.float64)  # (N, 2)
+    yaw = tracks.heading_rad[predicted, cur].astype(np.float64)  # (N,)
+    out.frame_origin_xy_m[:] = origin
+    out.frame_yaw_rad[:] = yaw
+    cos, sin = np.cos(yaw), np.sin(yaw)
 
-    # Feature-major scratch (F, n, T): every write below is contiguous; one transposing copy
-    # puts it in place. Positions are computed in float64, as frames.points_to_local does.
-    c, s = np.cos(yaw), np.sin(yaw)
-    feats = np.empty((NUM_AGENT_FEATURES, n_rows, WOMD_NUM_STEPS), np.float32)
+    near = scene.neighbours
+    row_lists = []
+    for pair in pairs:
+        distances = (near.distance_m(pair.predicted_index), near.distance_m(pair.ego_index))
+        neighbours = near.rank(pair, np.minimum(*distances), config.max_neighbours)
+        row_lists.append(np.concatenate([[pair.predicted_index, pair.ego_index], neighbours]))
+    rows = np.concatenate(row_lists).astype(np.int64)  # (E,) track of each entry
+    sample, slot = _entries([r.shape[0] for r in row_lists])
+
+    # Feature-major scratch (F, E, T): every write below is contiguous; one transposing
+    # scatter puts it in place. Positions in float64, as frames.points_to_local does.
+    c, s = cos[sample, None], sin[sample, None]
+    feats = np.empty((NUM_AGENT_FEATURES, rows.shape[0], WOMD_NUM_STEPS), np.float32)
     dx = scene.x_m[rows]
-    dx -= origin[0]
+    dx -= origin[sample, 0, None]
     dy = scene.y_m[rows]
-    dy -= origin[1]
+    dy -= origin[sample, 1, None]
     feats[0] = c * dx + s * dy
     feats[1] = c * dy - s * dx
     heading = scene.heading_rad[rows]
-    heading -= yaw
+    heading -= yaw[sample, None]
     feats[2] = wrap_angle(heading)
     vx, vy = scene.vx_mps[rows], scene.vy_mps[rows]
     feats[3] = c * vx + s * vy
@@ -306,26 +318,76 @@ def _fill_sample(
     feats[6] = scene.width_m[rows]
     invalid = scene.invalid[rows]
     np.copyto(feats, 0.0, where=invalid)
-    out.agent_states[i, :n_rows] = feats.transpose(1, 2, 0)
-    out.agent_valid[i, :n_rows] = ~invalid
-    out.agent_track_ids[i, :n_rows] = tracks.ids[rows]
-    out.agent_track_index[i, :n_rows] = rows
-    out.agent_types[i, :n_rows] = tracks.types[rows]
-    out.agent_flags[i, :n_rows] = scene.flags[rows]
+    out.agent_states[sample, slot] = feats.transpose(1, 2, 0)
+    out.agent_valid[sample, slot] = ~invalid
+    out.agent_track_ids[sample, slot] = tracks.ids[rows]
+    out.agent_track_index[sample, slot] = rows
+    out.agent_types[sample, slot] = tracks.types[rows]
+    out.agent_flags[sample, slot] = scene.flags[rows]
 
     chunks = scene.chunks
     if chunks.num_chunks == 0:
         return
-    d2 = np.minimum(
-        scene.chunk_distance2(pair.predicted_index), scene.chunk_distance2(pair.ego_index)
-    )
-    sel = nearest_from_distance2(d2, config.max_map_chunks, config.map_radius_m)
-    n_chunks = sel.shape[0]
-    if n_chunks:
-        ch_valid = chunks.valid[sel]
-        local = points_to_local(chunks.points_xy_m[sel], origin, yaw)
-        out.map_points[i, :n_chunks] = np.where(ch_valid[..., None], local, 0.0)
-        out.map_valid[i, :n_chunks] = ch_valid
-        out.map_types[i, :n_chunks] = chunks.types[sel]
-        out.map_feature_ids[i, :n_chunks] = chunks.feature_ids[sel]
-        out.map_tl_state[i, :n_chunks] = chunks.tl_states[sel]
+    selections = []
+    for pair in pairs:
+        d2 = np.minimum(
+            scene.chunk_distance2(pair.predicted_index), scene.chunk_distance2(pair.ego_index)
+        )
+        selections.append(nearest_from_distance2(d2, config.max_map_chunks, config.map_radius_m))
+    sel = np.concatenate(selections)
+    if sel.shape[0] == 0:
+        return
+    counts = [x.shape[0] for x in selections]
+    sample, slot = _entries(counts)
+    ch_valid = chunks.valid[sel]
+    local = _points_to_local_many(chunks.points_xy_m[sel], counts, origin, cos, sin)
+    local.reshape(-1, 2)[~ch_valid.ravel()] = 0.0  # as np.where(valid, local, 0.0), in place
+    out.map_points[sample, slot] = local
+    out.map_valid[sample, slot] = ch_valid
+    out.map_types[sample, slot] = chunks.types[sel]
+    out.map_feature_ids[sample, slot] = chunks.feature_ids[sel]
+    out.map_tl_state[sample, slot] = chunks.tl_states[sel]
+
+
+def _entries(counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """((E,) sample, (E,) slot within the sample) of `counts[i]` entries per sample i."""
+    sizes = np.asarray(counts, dtype=np.int64)
+    sample = np.repeat(np.arange(sizes.shape[0]), sizes)
+    slot = np.arange(sample.shape[0]) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    return sample, slot
+
+
+def _points_to_local_many(
+    points_xy_m: np.ndarray,
+    counts: list[int],
+    origin_xy_m: np.ndarray,
+    cos: np.ndarray,
+    sin: np.ndarray,
+) -> np.ndarray:
+    """`frames.points_to_local` of the chunks of several samples, each in its sample's frame.
+
+    Args:
+        points_xy_m: (E, K, 2) world points, metres: `counts[0]` entries of sample 0, then
+            `counts[1]` of sample 1, ...
+        counts: (N,) entries per sample.
+        origin_xy_m: (N, 2) frame origin of each sample, metres.
+        cos: (N,) cosine of each sample's frame yaw.
+        sin: (N,) its sine.
+
+    Returns:
+        (E, K, 2) float64 local points. Per sample one (E_i * K, 2) @ (2, 2) product: the
+        matrix product rounds as `points_to_local`'s (K, 2) @ (2, 2) per chunk does (the
+        BLAS kernel fuses the multiply-adds, so elementwise x * c + y * s would differ in the
+        last bit), in one call instead of one per chunk.
+    """
+    points = np.asarray(points_xy_m, dtype=np.float64)
+    local = np.empty(points.shape)
+    start = 0
+    for i, count in enumerate(counts):
+        if count == 0:
+            continue
+        part = points[start : start + count].reshape(-1, 2) - origin_xy_m[i]
+        rot = np.array([[cos[i], -sin[i]], [sin[i], cos[i]]], dtype=np.float64)
+        np.matmul(part, rot, out=local[start : start + count].reshape(-1, 2))
+        start += count
+    return local
