@@ -139,7 +139,8 @@ def to_record_batch(
     }
     for name in TENSOR_COLUMNS:
         parts = [getattr(s, name) for s in samples]
-        columns[name] = tensor_array(parts[0] if len(parts) == 1 else np.concatenate(parts))
+        values = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        columns[name] = tensor_array(values, schema.field(name).type)
     columns["frame_yaw_rad"] = pa.array(np.concatenate([s.frame_yaw_rad for s in samples]))
     return pa.RecordBatch.from_arrays([columns[f.name] for f in schema], schema=schema)
 

@@ -106,12 +106,27 @@ class TensorArray(pa.ExtensionArray):
         return flat.view(typ.numpy_dtype).reshape(n, *typ.shape)
 
 
-def tensor_array(values: np.ndarray) -> TensorArray:
-    """(N, *shape) numpy array -> `rap.tensor` array of N rows (zero-copy when contiguous)."""
+def tensor_array(values: np.ndarray, typ: TensorType | None = None) -> TensorArray:
+    """(N, *shape) numpy array -> `rap.tensor` array of N rows (zero-copy when contiguous).
+
+    Args:
+        values: the rows.
+        typ: the column type, when known (a shard writer's schema): saves building and
+            comparing a new type per column and batch; must match `values`.
+
+    Raises:
+        ValueError: `values` does not have the dtype and shape of `typ`.
+    """
     values = np.ascontiguousarray(values)
     if values.dtype.itemsize > 1 and values.dtype.byteorder == ">":
         values = values.astype(values.dtype.newbyteorder("<"))
-    typ = TensorType(values.dtype, values.shape[1:])
+    if typ is None:
+        typ = TensorType(values.dtype, values.shape[1:])
+    elif values.shape[1:] != typ.shape or values.dtype != typ.numpy_dtype:
+        raise ValueError(
+            f"rows of {values.dtype}{list(values.shape[1:])} for a column of "
+            f"{typ.numpy_dtype}{list(typ.shape)}"
+        )
     buffer = pa.py_buffer(values) if values.size else pa.py_buffer(b"")
     rows = values.shape[0]
     storage = pa.FixedSizeBinaryArray.from_buffers(typ.storage_type, rows, [None, buffer])

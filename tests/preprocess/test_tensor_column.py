@@ -62,3 +62,12 @@ def test_storage_is_one_fixed_size_binary_value_per_row() -> None:
     assert TensorType.__arrow_ext_deserialize__(typ.storage_type, meta) == typ
     with pytest.raises(ValueError, match="storage"):
         TensorType.__arrow_ext_deserialize__(pa.binary(3), meta)
+
+
+def test_rows_not_of_the_column_type_are_refused() -> None:
+    typ = TensorType(np.float32, (2, 3))
+    assert tensor_array(np.zeros((4, 2, 3), np.float32), typ).type == typ
+    with pytest.raises(ValueError, match=r"rows of float64\[2, 3\] for a column of float32"):
+        tensor_array(np.zeros((4, 2, 3)), typ)
+    with pytest.raises(ValueError, match=r"rows of float32\[3, 2\]"):
+        tensor_array(np.zeros((4, 3, 2), np.float32), typ)
