@@ -11,15 +11,31 @@ import numpy as np
 
 
 def wrap_angle(angle_rad: np.ndarray) -> np.ndarray:
-    """Wrap angles to [-pi, pi).
+    """Wrap angles to [-pi, pi): `(angle + pi) % (2 pi) - pi`, bit for bit.
 
     Args:
-        angle_rad: (...) angles, radians.
+        angle_rad: (...) angles, radians (float64 or float32; the result keeps the type).
 
     Returns:
         (...) the same angles in [-pi, pi).
     """
-    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
+    a = np.asarray(angle_rad) + np.pi
+    if a.ndim == 0:
+        return (a % (2.0 * np.pi)) - np.pi
+    # numpy's float % is fmod plus a sign fix, ~30 ns a value. For a = angle + pi in
+    # (-2 pi, 4 pi) (every angle of a real scene) the same result is a (+0.0 for -0.0),
+    # a - 2 pi (exact: Sterbenz) or fl(a + 2 pi) (numpy's own fix-up), computed here without
+    # branches; anything else (huge, inf, NaN) goes through `%`. Tested bit for bit.
+    two_pi = 2.0 * np.pi
+    out = a + 0.0
+    out -= (a >= two_pi).astype(a.dtype) * two_pi
+    out += (a < 0).astype(a.dtype) * two_pi
+    with np.errstate(invalid="ignore"):
+        odd = ~((a > -two_pi) & (a < 2.0 * two_pi))
+    if odd.any():
+        out[odd] = a[odd] % two_pi
+    out -= np.pi
+    return out
 
 
 def rotation_matrix(yaw_rad: float) -> np.ndarray:
