@@ -7,9 +7,14 @@ south and waits at its stop line; the ego comes from the north, straight on.
 
 Decision at the current step, with h = the ego's time to the conflict point at its current
 speed: P(go) = logistic((h - 4.1 s) / 0.6 s), 4.1 s being the HCM base critical headway of a
-left turn from the major street (DESIGN.md section 3b). "go": the turner leaves after a
-reaction time of 0.2-1.0 s and the ego slows if it must; "yield": the turner waits until the
-ego has cleared the conflict point, then for a gap of 4.1 s in the rest of the oncoming queue.
+left turn from the major street (DESIGN.md section 3b), except that P(go) = 0 when the ego
+could not stop in time: when, at its current speed v and after the longest reaction time of
+the turner (1.0 s), the ego's front would be d m before its hold point with v^2 / (2 d) above
+4 m/s^2 (or d <= 0). A turner does not go in front of a car that cannot stop for it; the rule
+reads only the current state, so the stated probabilities stay exactly those drawn from.
+"go": the turner leaves after a reaction time of 0.2-1.0 s and the ego slows if it must;
+"yield": the turner waits until the ego has cleared the conflict point, then for a gap of
+4.1 s in the rest of the oncoming queue.
 """
 
 from __future__ import annotations
@@ -51,6 +56,11 @@ from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
 NAME = "left_turn"
 OUTCOMES = ("yield", "go")
 SPREAD_S = 0.6
+REACT_S = (0.2, 1.0)
+EGO_STOP_MPS2 = 4.0
+"""Hardest braking the turner counts on from the ego: half the -8 m/s^2 limit, leaving room
+for the jerk-limited, IDM-shaped braking that reaches the hold point later than a constant
+deceleration would."""
 
 
 @dataclass
@@ -69,10 +79,25 @@ class LeftTurnController:
     _yielders: Yielders | None = field(default=None, init=False, repr=False)
 
     def probabilities(self, plan: ScenePlan, state: SimState) -> np.ndarray:
-        """P(yield), P(go) from the ego's time to the conflict point."""
+        """P(yield), P(go) from the ego's time to the conflict point (0 if it cannot stop)."""
         h = float(time_to(state, self.ego, self.conflicts[0].s_b_m)[0])
         p_go = logistic((h - HCM_LEFT_FROM_MAJOR_S) / SPREAD_S)
+        if not self.ego_can_stop(plan, state):
+            p_go = 0.0
         return np.array([1.0 - p_go, p_go])
+
+    def ego_can_stop(self, plan: ScenePlan, state: SimState) -> bool:
+        """Whether the ego can stop before the conflict for a turner released at the latest.
+
+        The ego holds its front at the conflict's hold point once the turner is released (a
+        reaction time after the current step, at most REACT_S[1]); until then it keeps its
+        speed. It can stop if the deceleration v^2 / (2 d) over the distance d left then is at
+        most EGO_STOP_MPS2. All rollouts share the current state, so rollout 0 decides.
+        """
+        v = float(state.v_mps[0, self.ego])
+        front = float(state.s_m[0, self.ego]) + 0.5 * plan.agents[self.ego].size_m[0]
+        d = self.conflicts[0].hold_b_m - front - v * REACT_S[1]
+        return d > 0.0 and v * v <= 2.0 * EGO_STOP_MPS2 * d
 
     def observed(self, plan: ScenePlan, roll: Rollout) -> np.ndarray:
         """Return (B,) 1 (go) where the turner reaches the conflict point before the ego."""
@@ -80,7 +105,7 @@ class LeftTurnController:
 
     def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
         """Draw go/yield, the reaction time and the future desired speeds."""
-        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.2, 1.0))
+        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], REACT_S)
         state.mem["all_clear"] = np.zeros(state.batch, dtype=bool)
         redraw_speed(state, rng, [self.turner])
 
