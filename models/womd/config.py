@@ -26,6 +26,18 @@ NUM_SIGNAL_CLASSES: Final[int] = 10
 """Traffic-light one-hot: no signal + the 9 `SignalState` values."""
 
 
+class ReconForm(str, enum.Enum):
+    """The CVAE's reconstruction term (see :meth:`models.womd.cvae.WomdCVAE.elbo_loss`).
+
+    MEAN_SQUARED (the reference's, and the default of configs that predate the choice): the
+    squared error averaged over the future steps. LEARNED_NOISE: the Gaussian log-likelihood
+    summed over the steps with a learned noise scale (a calibrated decoder).
+    """
+
+    MEAN_SQUARED = "mean-squared"
+    LEARNED_NOISE = "learned-noise"
+
+
 class DecoderOutput(str, enum.Enum):
     """What the decoder's 80 x 2 outputs mean.
 
@@ -155,6 +167,10 @@ class WomdCVAETrainConfig:
         lr_min_factor: final lr of the cosine as a fraction of ``lr``.
         kl_weight: weight of the KL term (reference 1.0).
         free_bits: nats per latent dimension not penalised (reference 0.01).
+        recon: the reconstruction term: "mean-squared" (the reference's: squared error
+            averaged over the future steps) or "learned-noise" (the Gaussian log-likelihood
+            summed over the steps, with a learned noise scale; see WomdCVAE.elbo_loss).
+        noise_init_m: the learned noise scale's initial value (metres), with "learned-noise".
         seed: seeds initialisation, the stream order, role swaps and latent noise.
         val_samples: samples per scene for the validation minFDE.
         val_max_batches: validation batches per epoch (None: the whole validation data).
@@ -169,6 +185,8 @@ class WomdCVAETrainConfig:
     lr_min_factor: float = 0.05
     kl_weight: float = 1.0
     free_bits: float = 0.01
+    recon: str = ReconForm.MEAN_SQUARED.value
+    noise_init_m: float = 1.0
     seed: int = 0
     val_samples: int = 16
     val_max_batches: int | None = None
@@ -179,6 +197,8 @@ class WomdCVAETrainConfig:
         _positive("cvae.kl_weight", self.kl_weight)
         if not self.free_bits >= 0:
             raise ValueError(f"cvae.free_bits must be >= 0, got {self.free_bits!r}")
+        _choice("cvae.recon", self.recon, ReconForm)
+        _positive("cvae.noise_init_m", self.noise_init_m)
         _positive_int("cvae.val_samples", self.val_samples)
         if self.val_max_batches is not None:
             _positive_int("cvae.val_max_batches", self.val_max_batches)

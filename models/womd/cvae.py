@@ -99,22 +99,35 @@ class WomdCVAE(nn.Module):
         kl_weight: float,
         free_bits: float,
         generator: torch.Generator | None = None,
+        log_noise_m: Tensor | None = None,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """Negative ELBO with the KL to the inferred prior (paper eq. 2) and free bits.
 
-        Reconstruction: squared error (m^2, x and y summed) of the predicted agent's valid
-        future steps, averaged over its valid steps, then over the batch (scenes with no
-        valid future step contribute 0). KL per latent dimension averaged over the batch and
-        clamped below at ``free_bits``.
+        KL per latent dimension averaged over the batch and clamped below at ``free_bits``.
+        Reconstruction, two forms (docs/womd.md, "The CVAE's reconstruction term"):
+
+        - ``log_noise_m`` None (the reference's form): squared error (m^2, x and y summed) of
+          the predicted agent's valid future steps, averaged over its valid steps, then over
+          the batch; loss = recon + kl_weight * KL. As a likelihood this is a Gaussian of
+          about 6.3 m standard deviation per coordinate, so the KL dominates and the latent
+          carries little of the future.
+        - ``log_noise_m`` a learned scalar log sigma (metres): the Gaussian negative
+          log-likelihood sum_t [|err_t|^2 / (2 sigma^2) + 2 log sigma] over the valid steps
+          (a calibrated decoder: sigma settles at the residual's own scale), plus
+          kl_weight * KL, the whole divided by the 80 future steps to keep the loss's scale.
+
+        Scenes with no valid future step contribute no reconstruction term.
 
         Args:
             batch: loader batch on the model's device.
             kl_weight: weight of the KL term.
             free_bits: nats per latent dimension left unpenalised.
             generator: seeds the posterior sample.
+            log_noise_m: learned log noise scale, or None for the reference's form.
 
         Returns:
-            The scalar loss and detached scalars ``recon_m2``, ``kl``, ``ade_m``.
+            The scalar loss and detached scalars ``recon_m2``, ``kl``, ``ade_m`` (and
+            ``noise_m`` with a learned noise).
         """
         encoding = self.encode(batch)
         prior_mu, prior_logvar = self.prior(encoding)
@@ -130,6 +143,13 @@ class WomdCVAE(nn.Module):
         kl_dim = kl_diag_gaussians(mu_q.float(), logvar_q.float(), prior_mu.float(),
                                    prior_logvar.float())
         kl_free = torch.clamp(kl_dim.mean(0), min=free_bits).sum()
-        loss = recon.mean() + kl_weight * kl_free
-        return loss, {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach(),
-                      "ade_m": ade.mean().detach()}
+        parts = {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach(),
+                 "ade_m": ade.mean().detach()}
+        if log_noise_m is None:
+            return recon.mean() + kl_weight * kl_free, parts
+        log_sigma = log_noise_m.float()
+        nll = ((sq * w).sum(-1) * (0.5 * torch.exp(-2.0 * log_sigma))
+               + 2.0 * log_sigma * w.sum(-1))
+        loss = (nll.mean() + kl_weight * kl_free) / FUTURE_STEPS
+        parts["noise_m"] = log_sigma.detach().exp()
+        return loss, parts

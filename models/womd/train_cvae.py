@@ -11,6 +11,7 @@ DistributedDataParallel under `torchrun` (gradients averaged over ranks; rank 0 
 from __future__ import annotations
 
 import contextlib
+import math
 import sys
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -38,7 +39,7 @@ from models.training.trainer import (
     TrainResult,
     seeded_setup,
 )
-from models.womd.config import FAMILY, WomdPreset
+from models.womd.config import FAMILY, ReconForm, WomdPreset
 from models.womd.cvae import WomdCVAE, format_part_sizes
 from models.womd.features import row_future
 from models.womd.scene_cost import womd_cost_config
@@ -103,19 +104,30 @@ def check_out_dir(out_dir: Path, resume: bool) -> None:
         raise CheckpointError(f"{last}: checkpoint not found, nothing to --resume")
 
 
+class NoiseScale(nn.Module):
+    """The learned log noise scale (metres) of the "learned-noise" reconstruction term."""
+
+    def __init__(self, init_m: float) -> None:
+        super().__init__()
+        self.log_sigma = nn.Parameter(torch.tensor(math.log(init_m)))
+
+
 class ElboLoss(nn.Module):
     """The CVAE's negative ELBO as a ``forward`` (what DistributedDataParallel wraps)."""
 
-    def __init__(self, cvae: WomdCVAE, kl_weight: float, free_bits: float) -> None:
+    def __init__(self, cvae: WomdCVAE, kl_weight: float, free_bits: float,
+                 noise: NoiseScale | None = None) -> None:
         super().__init__()
         self.cvae = cvae
         self.kl_weight = kl_weight
         self.free_bits = free_bits
+        self.noise = noise
 
     def forward(self, batch: TorchSampleBatch, generator: torch.Generator | None
                 ) -> tuple[Tensor, dict[str, Tensor]]:
         """Loss and detached parts of one batch (see :meth:`WomdCVAE.elbo_loss`)."""
-        return self.cvae.elbo_loss(batch, self.kl_weight, self.free_bits, generator)
+        log_noise = None if self.noise is None else self.noise.log_sigma
+        return self.cvae.elbo_loss(batch, self.kl_weight, self.free_bits, generator, log_noise)
 
 
 def wrap_ddp(module: nn.Module, ctx: DistContext) -> nn.Module:
@@ -179,13 +191,20 @@ class WomdCVAETask:
         self.ctx = ctx
         self.cvae = WomdCVAE(preset.model).to(ctx.device)
         self.modules: dict[str, nn.Module] = {"cvae": self.cvae}
-        self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits), ctx)
+        self.noise: NoiseScale | None = None
+        if ReconForm(cfg.recon) is ReconForm.LEARNED_NOISE:
+            self.noise = NoiseScale(cfg.noise_init_m).to(ctx.device)
+            self.modules["recon_noise"] = self.noise
+        self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits, self.noise), ctx)
         self._steps = train.steps_per_epoch()  # read per step by the lr schedule: cached
 
     def make_optimizer(self) -> torch.optim.Optimizer:
-        """AdamW over the CVAE's parameters."""
+        """AdamW over the CVAE's parameters (and the learned noise scale, not decayed)."""
         cfg = self.preset.cvae
-        return torch.optim.AdamW(self.cvae.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        groups: list[dict[str, Any]] = [{"params": list(self.cvae.parameters())}]
+        if self.noise is not None:
+            groups.append({"params": list(self.noise.parameters()), "weight_decay": 0.0})
+        return torch.optim.AdamW(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
 
     def num_batches(self) -> int:
         """Optimiser steps per epoch (equal on every rank; that of the current epoch)."""

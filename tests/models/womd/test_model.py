@@ -115,6 +115,60 @@ def test_elbo_is_finite_and_invariant_to_agent_padding_beyond_max_agents(
     torch.testing.assert_close(loss2, loss)
 
 
+def test_learned_noise_elbo_is_the_gaussian_nll_of_the_mean_squared_parts(
+    fixture_batch,  # type: ignore[no-untyped-def]
+) -> None:
+    # Known answer: with the same posterior draw, the learned-noise loss is
+    # (sum_t |err_t|^2 / (2 s^2) + 2 log s * n_valid + kl_weight * KL_free) / 80, and the
+    # reference loss is mean_t |err_t|^2 + kl_weight * KL_free; both share recon_m2 and KL.
+    from models.womd.features import row_future
+    from preprocess.data.loader import PREDICTED_ROW
+
+    torch.manual_seed(0)
+    cvae = WomdCVAE(WomdModelConfig(width=8, mlp_hidden=8, mlp_layers=1, cg_blocks=1,
+                                    latent_dim=2, max_agents=4, max_map_chunks=4))
+    log_s = torch.tensor(0.3)
+    ref, parts = cvae.elbo_loss(fixture_batch, 0.5, 0.0, torch.Generator().manual_seed(0))
+    got, parts_n = cvae.elbo_loss(fixture_batch, 0.5, 0.0, torch.Generator().manual_seed(0),
+                                  log_noise_m=log_s)
+    _, valid = row_future(fixture_batch, PREDICTED_ROW)
+    n_valid = valid.float().sum(-1)
+    # Per scene: recon_b = sum_t sq / n_b, so sum_t sq = recon_b * n_b; rebuild both losses
+    # from the per-scene mean-squared errors of the reference form.
+    kl_free = ref - parts["recon_m2"]  # kl_weight * KL with free bits 0
+    encoding = cvae.encode(fixture_batch)
+    mu_q, logvar_q = cvae.posterior(encoding, fixture_batch)
+    from models.latent.gaussian import sample_diag_gaussian
+
+    z = sample_diag_gaussian(mu_q, logvar_q, 1, torch.Generator().manual_seed(0))
+    future, _ = row_future(fixture_batch, PREDICTED_ROW)
+    sq = ((cvae.decode(encoding, z)[:, 0] - future) ** 2).sum(-1) * valid.float()
+    nll = sq.sum(-1) / (2 * torch.exp(2 * log_s)) + 2 * log_s * n_valid
+    expected = (nll.mean() + kl_free) / 80
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(parts_n["recon_m2"], parts["recon_m2"])
+    torch.testing.assert_close(parts_n["noise_m"], torch.exp(log_s))
+    # The learned scale's gradient vanishes where s^2 equals the mean squared error per
+    # coordinate over the valid steps (the calibrated decoder's fixed point).
+    s_star = 0.5 * torch.log(sq.sum() / (2 * n_valid.sum()))
+    log_star = s_star.clone().requires_grad_(True)
+    loss_star, _ = cvae.elbo_loss(fixture_batch, 0.5, 0.0, torch.Generator().manual_seed(0),
+                                  log_noise_m=log_star)
+    (grad,) = torch.autograd.grad(loss_star, log_star)
+    assert abs(float(grad)) < 1e-4
+
+
+def test_learned_noise_is_a_checkpointed_module_with_its_own_optimizer_group() -> None:
+    from models.womd.config import ReconForm
+    from models.womd.train_cvae import NoiseScale
+
+    noise = NoiseScale(2.0)
+    assert float(noise.log_sigma.detach().exp()) == pytest.approx(2.0)
+    assert ReconForm("learned-noise") is ReconForm.LEARNED_NOISE
+    assert load_preset("womd-small").cvae.recon == ReconForm.LEARNED_NOISE.value
+    assert load_preset("womd").cvae.recon == ReconForm.MEAN_SQUARED.value
+
+
 def _trained_like_biaser(config: WomdModelConfig, plan: bool) -> WomdBiasedEncoder:
     torch.manual_seed(1)
     biaser = WomdBiasedEncoder(config, condition_on_ego_plan=plan)
