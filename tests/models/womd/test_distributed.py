@@ -39,13 +39,14 @@ def _half(batch: TorchSampleBatch, step: int, rank: int) -> TorchSampleBatch:
 def _run_steps(batch: TorchSampleBatch, ranks: list[int], ddp: bool) -> tuple[list[float], float]:
     """STEPS optimiser steps; returns the global loss per step and a parameter checksum."""
     from models.training.distributed import DistContext, all_reduce_sum
-    from models.womd.train_cvae import ElboLoss, wrap_ddp
+    from models.womd.train_cvae import ElboLoss, NoiseScale, wrap_ddp
 
     torch.manual_seed(0)
     cvae = WomdCVAE(MODEL)
+    noise = NoiseScale(1.0)  # the learned-noise ELBO: its scale's gradient is all-reduced too
     ctx = DistContext(rank=ranks[0], world_size=2) if ddp else DistContext()
-    loss_fn = wrap_ddp(ElboLoss(cvae, kl_weight=1.0, free_bits=0.0), ctx)
-    opt = torch.optim.AdamW(cvae.parameters(), lr=1e-2)
+    loss_fn = wrap_ddp(ElboLoss(cvae, kl_weight=1.0, free_bits=0.0, noise=noise), ctx)
+    opt = torch.optim.AdamW([*cvae.parameters(), *noise.parameters()], lr=1e-2)
     losses = []
     for step in range(STEPS):
         opt.zero_grad()
@@ -62,6 +63,7 @@ def _run_steps(batch: TorchSampleBatch, ranks: list[int], ddp: bool) -> tuple[li
             value = all_reduce_sum(value, ctx) / 2
         losses.append(float(value))
     checksum = float(sum(p.detach().double().sum() for p in cvae.parameters()))
+    checksum += float(noise.log_sigma.detach())
     return losses, checksum
 
 
