@@ -165,7 +165,7 @@ def test_learned_noise_is_a_checkpointed_module_with_its_own_optimizer_group() -
     noise = NoiseScale(2.0)
     assert float(noise.log_sigma.detach().exp()) == pytest.approx(2.0)
     assert ReconForm("learned-noise") is ReconForm.LEARNED_NOISE
-    assert load_preset("womd-small").cvae.recon == ReconForm.LEARNED_NOISE.value
+    assert load_preset("womd-tiny").cvae.recon == ReconForm.LEARNED_NOISE.value  # CI runs it
     assert load_preset("womd").cvae.recon == ReconForm.MEAN_SQUARED.value
 
 
