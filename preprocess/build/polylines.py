@@ -13,6 +13,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from preprocess.womd.scenario import MapFeatures, MapType, TrafficLights
 
@@ -187,13 +188,27 @@ def chunk_polylines(
     step = chunk_points - 1
     num_chunks = np.where(counts > 0, np.maximum(1, -(-(counts - 1) // step)), 0)
     feat = np.repeat(np.arange(counts.shape[0]), num_chunks)
-    chunk_starts = np.concatenate([[0], np.cumsum(num_chunks)])
-    c_local = np.arange(feat.shape[0]) - chunk_starts[feat]
-    j = c_local[:, None] * step + np.arange(chunk_points)[None, :]
-    valid = j < counts[feat][:, None]
-    idx = offsets[feat][:, None] + np.minimum(j, counts[feat][:, None] - 1)
-    pts = points_xy_m[idx] if points_xy_m.shape[0] else np.zeros((0, chunk_points, 2))
-    pts.reshape(-1, 2)[~valid.ravel()] = 0.0  # np.where(valid, pts, 0.0) without a copy
+    chunk_starts = np.cumsum(num_chunks) - num_chunks
+    # First point of each chunk: the feature's offset + step * (chunk index within it).
+    shift = np.repeat(chunk_starts * step - offsets[:-1], num_chunks)
+    first = np.arange(feat.shape[0]) * step - shift
+    valid = np.arange(chunk_points) < (offsets[1:][feat] - first)[:, None]
+    num_points = points_xy_m.shape[0]
+    # Every chunk is the window of K consecutive points from its first one: one gather of
+    # (K, 2) blocks through a sliding-window view (K zero rows appended so that the last
+    # window fits), instead of an index per point. Only a feature's last chunk can run past
+    # the feature's points; those entries are zeroed, as the invalid points always were.
+    padded = np.zeros((num_points + chunk_points, 2))
+    padded[:num_points] = points_xy_m
+    row = padded.strides[0]
+    windows = as_strided(
+        padded, (num_points + 1, chunk_points, 2), (row, row, padded.strides[1]), writeable=False
+    )
+    pts = windows[first]
+    last = (chunk_starts + num_chunks - 1)[num_chunks > 0]
+    tail = pts[last]
+    tail[~valid[last]] = 0.0
+    pts[last] = tail
     return pts, valid, feat.astype(np.int64)
 
 
