@@ -76,25 +76,17 @@ class MapChunks:
         return int(self.types.shape[0])
 
     @functools.cached_property
-    def xy_split(self) -> tuple[np.ndarray, np.ndarray]:
-        """((C, K), (C, K)) contiguous copies of the x and y coordinates (metres).
+    def xy_by_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """((K, C), (K, C)) contiguous x and y coordinates, point index first (metres).
 
-        Distances to the chunks are taken once per agent; strided columns of `points_xy_m`
-        would make each such pass ~2x slower.
+        x is +inf at invalid points: a squared distance through an inf is inf, so
+        `chunk_distance2` takes its minimum without masking the invalid points on every call
+        (same values as masking). Point-major, so that the minimum over a chunk's K points is
+        an elementwise minimum of K contiguous rows: a reduction over the short last axis of
+        (C, K) took 2/3 of the whole distance computation.
         """
-        return (
-            np.ascontiguousarray(self.points_xy_m[..., 0]),
-            np.ascontiguousarray(self.points_xy_m[..., 1]),
-        )
-
-    @functools.cached_property
-    def x_far_m(self) -> np.ndarray:
-        """(C, K) x coordinates with +inf at invalid points (metres).
-
-        A squared distance through an inf is inf, so `chunk_distance2` takes its minimum
-        without masking the invalid points on every call (same values as masking).
-        """
-        return np.where(self.valid, self.xy_split[0], np.inf)
+        x = np.where(self.valid, self.points_xy_m[..., 0], np.inf)
+        return np.ascontiguousarray(x.T), np.ascontiguousarray(self.points_xy_m[..., 1].T)
 
 
 def resample_polylines(
@@ -305,14 +297,14 @@ def chunk_distance2(chunks: MapChunks, centre_xy_m: np.ndarray) -> np.ndarray:
     the chunks whose bounding box comes within the map radius was tried: in a WOMD scene
     most chunks do, and the gathers cost more than they save.)
     """
-    x, y = chunks.x_far_m, chunks.xy_split[1]
+    x, y = chunks.xy_by_point
     cx, cy = np.asarray(centre_xy_m, dtype=np.float64)
     d2 = x - cx
     d2 *= d2
     dy = y - cy
     dy *= dy
-    d2 += dy  # (C, K): (x - cx)^2 + (y - cy)^2, inf at invalid points
-    return d2.min(axis=1)
+    d2 += dy  # (K, C): (x - cx)^2 + (y - cy)^2, inf at invalid points
+    return d2.min(axis=0)
 
 
 def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> np.ndarray:

@@ -298,27 +298,33 @@ def _fill_samples(
     rows = np.concatenate(row_lists).astype(np.int64)  # (E,) track of each entry
     sample, slot = _entries([r.shape[0] for r in row_lists])
 
-    # Feature-major scratch (F, E, T): every write below is contiguous; one transposing
-    # scatter puts it in place. Positions in float64, as frames.points_to_local does.
+    # Scratch in the output's layout (E, T, F): each feature is written with a stride, then
+    # the entries go in place as whole contiguous rows (a scatter of E blocks). Measured
+    # about twice as fast as a feature-major scratch scattered through a transposed view,
+    # whose element-by-element copy cost more than the strided writes save. Positions in
+    # float64, as frames.points_to_local does.
     c, s = cos[sample, None], sin[sample, None]
-    feats = np.empty((NUM_AGENT_FEATURES, rows.shape[0], WOMD_NUM_STEPS), np.float32)
+    feats = np.empty((rows.shape[0], WOMD_NUM_STEPS, NUM_AGENT_FEATURES), np.float32)
     dx = scene.x_m[rows]
     dx -= origin[sample, 0, None]
     dy = scene.y_m[rows]
     dy -= origin[sample, 1, None]
-    feats[0] = c * dx + s * dy
-    feats[1] = c * dy - s * dx
+    feats[..., 0] = c * dx + s * dy
+    feats[..., 1] = c * dy - s * dx
     heading = scene.heading_rad[rows]
     heading -= yaw[sample, None]
-    feats[2] = wrap_angle(heading)
+    feats[..., 2] = wrap_angle(heading)
     vx, vy = scene.vx_mps[rows], scene.vy_mps[rows]
-    feats[3] = c * vx + s * vy
-    feats[4] = c * vy - s * vx
-    feats[5] = scene.length_m[rows]
-    feats[6] = scene.width_m[rows]
+    feats[..., 3] = c * vx + s * vy
+    feats[..., 4] = c * vy - s * vx
+    feats[..., 5] = scene.length_m[rows]
+    feats[..., 6] = scene.width_m[rows]
     invalid = scene.invalid[rows]
-    np.copyto(feats, 0.0, where=invalid)
-    out.agent_states[sample, slot] = feats.transpose(1, 2, 0)
+    feats[invalid] = 0.0
+    num_rows = out.agent_states.shape[1]
+    out.agent_states.reshape(-1, WOMD_NUM_STEPS, NUM_AGENT_FEATURES)[sample * num_rows + slot] = (
+        feats
+    )
     out.agent_valid[sample, slot] = ~invalid
     out.agent_track_ids[sample, slot] = tracks.ids[rows]
     out.agent_track_index[sample, slot] = rows
