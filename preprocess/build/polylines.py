@@ -317,6 +317,57 @@ def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> 
     return inside[order[:max_chunks]].astype(np.int64)
 
 
+def nearest_from_distance2_many(
+    d2: np.ndarray, max_chunks: int, radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """`nearest_from_distance2` of every row of d2 (N, C) at once.
+
+    Returns:
+        ((S,) int64 chunk indices, (N,) int64 how many of them belong to each row): row 0's
+        selection first, then row 1's, ... Each row's selection is the one
+        `nearest_from_distance2(d2[row], ...)` returns (same keys, same order).
+    """
+    rows, inside = np.nonzero(d2 <= radius_m * radius_m)
+    key = quantise_distance(np.sqrt(d2[rows, inside]))
+    return first_per_row(rows, key, inside, d2.shape[0], d2.shape[1], max_chunks)
+
+
+def first_per_row(
+    rows: np.ndarray,
+    key: np.ndarray,
+    index: np.ndarray,
+    num_rows: int,
+    num_index: int,
+    keep: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rank the entries of each row by (key, index) and keep the first `keep` of each row.
+
+    Args:
+        rows: (S,) int64 row of each entry, in [0, num_rows).
+        key: (S,) int64 ranking key (>= 0), smaller first.
+        index: (S,) int64 the entry's index in [0, num_index), the tie-break.
+        num_rows: rows.
+        num_index: bound on the indices.
+        keep: the most entries kept per row.
+
+    Returns:
+        ((S',) int64 indices of the kept entries, row by row, each row ranked; (num_rows,)
+        int64 kept per row).
+    """
+    span = int(key.max()) + 1 if key.shape[0] else 1
+    if num_rows * span * max(num_index, 1) < 2**62:
+        # (row, key, index) packed into one int64 and sorted by value: 10-20x faster here
+        # than a lexsort of the three keys, and the same order (indices are unique per row).
+        packed = np.sort((rows * span + key) * num_index + index)
+        sorted_rows, sorted_index = packed // (span * num_index), packed % num_index
+    else:
+        order = np.lexsort((index, key, rows))
+        sorted_rows, sorted_index = rows[order], index[order]
+    counts = np.bincount(sorted_rows, minlength=num_rows)
+    rank = np.arange(sorted_rows.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+    return sorted_index[rank < keep].astype(np.int64), np.minimum(counts, keep).astype(np.int64)
+
+
 ORDER_RESOLUTION_M: float = 0.1
 """Distances are ranked at this resolution, ties broken by index: the same scene decoded from
 float32 (tf.Example) or float64 (Scenario proto) coordinates then ranks its chunks and

@@ -24,7 +24,7 @@ from preprocess.build.polylines import (
     MapTooLongError,
     build_map_chunks,
     chunk_distance2,
-    nearest_from_distance2,
+    nearest_from_distance2_many,
 )
 from preprocess.build.select import NeighbourScene, PairSelection, Skip, select_pairs
 from preprocess.config import PreprocessConfig
@@ -289,14 +289,20 @@ def _fill_samples(
     out.frame_yaw_rad[:] = yaw
     cos, sin = np.cos(yaw), np.sin(yaw)
 
+    # Neighbours of all pairs ranked at once (the same keys and order as one pair at a time).
     near = scene.neighbours
-    row_lists = []
-    for pair in pairs:
-        distances = (near.distance_m(pair.predicted_index), near.distance_m(pair.ego_index))
-        neighbours = near.rank(pair, np.minimum(*distances), config.max_neighbours)
-        row_lists.append(np.concatenate([[pair.predicted_index, pair.ego_index], neighbours]))
-    rows = np.concatenate(row_lists).astype(np.int64)  # (E,) track of each entry
-    sample, slot = _entries([r.shape[0] for r in row_lists])
+    ego = np.fromiter((p.ego_index for p in pairs), np.int64, num)
+    dist = np.minimum(
+        np.stack([near.distance_m(int(t)) for t in predicted]),
+        np.stack([near.distance_m(int(t)) for t in ego]),
+    )
+    kept, per_pair = near.rank_many(pairs, dist, config.max_neighbours)
+    sample, slot = _entries((per_pair + 2).tolist())
+    rows = np.empty(sample.shape[0], np.int64)  # (E,) track of each entry: pair, neighbours
+    starts = slot == 0
+    rows[starts] = predicted
+    rows[np.flatnonzero(starts) + 1] = ego
+    rows[slot >= 2] = kept
 
     # Scratch in the output's layout (E, T, F): each feature is written with a stride, then
     # the entries go in place as whole contiguous rows (a scatter of E blocks). Measured
@@ -320,7 +326,8 @@ def _fill_samples(
     feats[..., 5] = scene.length_m[rows]
     feats[..., 6] = scene.width_m[rows]
     invalid = scene.invalid[rows]
-    feats[invalid] = 0.0
+    # Zeroed as whole 7-value rows by index: a boolean (E, T) mask over (E, T, 7) cost 2x.
+    feats.reshape(-1, NUM_AGENT_FEATURES)[np.flatnonzero(invalid)] = 0.0
     num_rows = out.agent_states.shape[1]
     out.agent_states.reshape(-1, WOMD_NUM_STEPS, NUM_AGENT_FEATURES)[sample * num_rows + slot] = (
         feats
@@ -334,16 +341,14 @@ def _fill_samples(
     chunks = scene.chunks
     if chunks.num_chunks == 0:
         return
-    selections = []
-    for pair in pairs:
-        d2 = np.minimum(
-            scene.chunk_distance2(pair.predicted_index), scene.chunk_distance2(pair.ego_index)
-        )
-        selections.append(nearest_from_distance2(d2, config.max_map_chunks, config.map_radius_m))
-    sel = np.concatenate(selections)
+    d2 = np.minimum(
+        np.stack([scene.chunk_distance2(int(t)) for t in predicted]),
+        np.stack([scene.chunk_distance2(int(t)) for t in ego]),
+    )
+    sel, per_sample = nearest_from_distance2_many(d2, config.max_map_chunks, config.map_radius_m)
     if sel.shape[0] == 0:
         return
-    counts = [x.shape[0] for x in selections]
+    counts = per_sample.tolist()
     sample, slot = _entries(counts)
     ch_valid = chunks.valid[sel]
     local = _points_to_local_many(chunks.points_xy_m[sel], counts, origin, cos, sin)

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from preprocess.build.polylines import quantise_distance
+from preprocess.build.polylines import first_per_row, quantise_distance
 from preprocess.config import PairMode, PreprocessConfig
 from preprocess.womd.scenario import Scenario
 
@@ -166,6 +166,24 @@ class NeighbourScene:
         if track not in self._distances:
             self._distances[track] = np.linalg.norm(self.xy_m - self.xy_m[track], axis=-1)
         return self._distances[track]
+
+    def rank_many(
+        self, pairs: list[PairSelection], dist_m: np.ndarray, max_neighbours: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`rank` of several pairs at once, given their (N, A) distances.
+
+        Returns:
+            ((S,) int64 kept neighbours, pair by pair; (N,) int64 how many per pair). Pair
+            i's are the ones `rank(pairs[i], dist_m[i], max_neighbours)` returns, in order.
+        """
+        num = len(pairs)
+        keep = self.valid & np.isfinite(dist_m) & (dist_m <= self.radius_m)
+        index = np.arange(num)
+        keep[index, [p.predicted_index for p in pairs]] = False
+        keep[index, [p.ego_index for p in pairs]] = False
+        rows, candidates = np.nonzero(keep)
+        key = quantise_distance(dist_m[rows, candidates])
+        return first_per_row(rows, key, candidates, num, dist_m.shape[1], max_neighbours)
 
     def rank(self, pair: PairSelection, dist_m: np.ndarray, max_neighbours: int) -> np.ndarray:
         """(N,) kept neighbours of `pair` given their (A,) distances to the nearer of the pair."""
