@@ -434,8 +434,24 @@ def _gather_into(
         if everything:
             out[:] = block
         else:
-            out[dest] = block  # one row scatter: per-column fancy scatters cost more
+            _scatter_rows(out, dest, block)
     return out
+
+
+def _scatter_rows(out: np.ndarray, dest: np.ndarray, block: np.ndarray) -> None:
+    """`out[dest] = block` for (total, W) `out` and (N, W) `block` of the same dtype.
+
+    Each row is moved as one opaque `W * itemsize`-byte item (a void view of both arrays):
+    numpy's row scatter of a 2-D array loops over the W values of every row, about 3x slower
+    for the 3 coordinates of 8 568 states (360 -> 130 us). Per-column fancy scatters cost
+    more still. Same bytes either way.
+    """
+    block = np.ascontiguousarray(block, dtype=out.dtype)
+    if not out.flags.c_contiguous or out.ndim != 2:
+        out[dest] = block
+        return
+    row = np.dtype((np.void, out.shape[1] * out.itemsize))
+    out.view(row).reshape(out.shape[0])[dest] = block.view(row).reshape(block.shape[0])
 
 
 def _read_map(data: bytes, spans: list[tuple[int, int]]) -> MapFeatures:
