@@ -326,8 +326,7 @@ def _fill_samples(
     feats[..., 5] = scene.length_m[rows]
     feats[..., 6] = scene.width_m[rows]
     invalid = scene.invalid[rows]
-    # Zeroed as whole 7-value rows by index: a boolean (E, T) mask over (E, T, 7) cost 2x.
-    feats.reshape(-1, NUM_AGENT_FEATURES)[np.flatnonzero(invalid)] = 0.0
+    _zero_rows(feats, invalid)
     num_rows = out.agent_states.shape[1]
     out.agent_states.reshape(-1, WOMD_NUM_STEPS, NUM_AGENT_FEATURES)[sample * num_rows + slot] = (
         feats
@@ -352,12 +351,26 @@ def _fill_samples(
     sample, slot = _entries(counts)
     ch_valid = chunks.valid[sel]
     local = _points_to_local_many(chunks.points_xy_m[sel], counts, origin, cos, sin)
-    local.reshape(-1, 2)[~ch_valid.ravel()] = 0.0  # as np.where(valid, local, 0.0), in place
+    _zero_rows(local, ~ch_valid)  # as np.where(valid, local, 0.0), in place
     out.map_points[sample, slot] = local
     out.map_valid[sample, slot] = ch_valid
     out.map_types[sample, slot] = chunks.types[sel]
     out.map_feature_ids[sample, slot] = chunks.feature_ids[sel]
     out.map_tl_state[sample, slot] = chunks.tl_states[sel]
+
+
+def _zero_rows(values: np.ndarray, mask: np.ndarray) -> None:
+    """Set `values[mask] = 0` in place, for C-contiguous `values` of shape (*mask.shape, W).
+
+    Each masked row of W values is written as one opaque item (a void view) at the indices
+    of the mask: numpy's boolean-mask assignment loops over the W values of every row, 3-5x
+    slower here (1024 x 20 map points: 480 -> 90 us). Zero bytes are +0.0, as before.
+    """
+    row = np.dtype((np.void, values[(0,) * mask.ndim].nbytes)) if values.size else None
+    if row is None or not values.flags.c_contiguous:
+        values[mask] = 0
+        return
+    values.view(row).reshape(mask.size)[np.flatnonzero(mask)] = np.zeros((), row)
 
 
 def _entries(counts: list[int]) -> tuple[np.ndarray, np.ndarray]:
