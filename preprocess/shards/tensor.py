@@ -38,6 +38,9 @@ class TensorType(pa.ExtensionType):
         self._dtype = dt.newbyteorder("<") if dt.itemsize > 1 else dt
         self._shape = tuple(int(s) for s in shape)
         width = self._dtype.itemsize * math.prod(self._shape)
+        self._serialized = json.dumps(
+            {"dtype": self._dtype.str, "shape": list(self._shape)}
+        ).encode()
         super().__init__(pa.binary(width), EXTENSION_NAME)
 
     @property
@@ -51,16 +54,25 @@ class TensorType(pa.ExtensionType):
         return self._shape
 
     def __arrow_ext_serialize__(self) -> bytes:
-        return json.dumps({"dtype": self._dtype.str, "shape": list(self._shape)}).encode()
+        return self._serialized
 
     @classmethod
     def __arrow_ext_deserialize__(cls, storage_type: pa.DataType, serialized: bytes) -> TensorType:
+        # pyarrow rebuilds the Python type object whenever a column's type crosses from C++
+        # (4 times per tensor column when a record batch is made: about 0.5 ms of the write
+        # of every sdc scenario), so the types built are kept, by their metadata.
+        key = (bytes(serialized), str(storage_type))
+        cached = _DESERIALIZED.get(key)
+        if cached is not None:
+            return cached
         meta = json.loads(serialized)
         out = cls(meta["dtype"], tuple(meta["shape"]))
         if out.storage_type != storage_type:
             raise ValueError(
                 f"rap.tensor {meta}: storage {storage_type}, expected {out.storage_type}"
             )
+        if len(_DESERIALIZED) < _MAX_CACHED:
+            _DESERIALIZED[key] = out
         return out
 
     def __arrow_ext_class__(self) -> type[pa.ExtensionArray]:
@@ -71,6 +83,11 @@ class TensorType(pa.ExtensionType):
 
     def __reduce__(self) -> tuple[Any, ...]:
         return TensorType, (self._dtype.str, self._shape)
+
+
+_DESERIALIZED: dict[tuple[bytes, str], TensorType] = {}
+_MAX_CACHED = 1024
+"""Bound on the cache (a shard has 13 tensor columns; files with odd shapes add a few)."""
 
 
 class TensorScalar(pa.ExtensionScalar):
