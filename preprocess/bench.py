@@ -9,7 +9,9 @@ Every figure is the CPU time of this process (`time.process_time`), best of `rep
 the machines this runs on are shared, and CPU time is disturbed less by other processes than
 wall time (the 1-2 ms of fsync and rename per file are I/O waits, not counted). The stages
 (read + CRC, decode, build, write) are timed separately with the same library calls the
-pipeline makes, so they add up to about the end-to-end figure.
+pipeline makes, so they add up to about the end-to-end figure. The repeats are interleaved
+(each repeat times the parse, every stage and the end-to-end run once), so that the two
+sides of the ratio see the same phases of a shared machine.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import pyarrow.parquet as pq
 
@@ -73,20 +75,6 @@ class FileBench:
         return self.end_to_end_ms / self.parse_ms if self.parse_ms else float("nan")
 
 
-_T = TypeVar("_T")
-
-
-def _best_cpu_s(fn: Callable[[], _T], repeats: int) -> tuple[float, list[float], _T]:
-    """(best CPU seconds, every run's CPU seconds, the last result) of `repeats` calls."""
-    runs: list[float] = []
-    result: Any = None
-    for _ in range(max(repeats, 1)):
-        start = time.process_time()
-        result = fn()
-        runs.append(time.process_time() - start)
-    return min(runs), runs, result
-
-
 def _data_bytes(path: Path) -> int:
     meta = pq.ParquetFile(path).metadata
     return sum(
@@ -112,14 +100,15 @@ def bench_file(path: Path, config: PreprocessConfig, repeats: int, work: Path) -
         for data in payloads:
             parse_only(data, fmt)
 
-    parse_s, _, _ = _best_cpu_s(parse, repeats)
-    read_s, _, _ = _best_cpu_s(lambda: list(iter_records(path)), repeats)
-    decode_s, _, scenarios = _best_cpu_s(
-        lambda: [decode_record(r.data, fmt, path, r.index, r.offset) for r in records], repeats
-    )
-    build_s, _, built = _best_cpu_s(
-        lambda: [build_samples(s, config)[0] for s in scenarios], repeats
-    )
+    def decode() -> list[Any]:
+        return [decode_record(r.data, fmt, path, r.index, r.offset) for r in records]
+
+    scenarios = decode()
+
+    def build() -> list[Any]:
+        return [build_samples(s, config)[0] for s in scenarios]
+
+    built = build()
 
     def write() -> None:
         with ShardWriter(work / "stage.parquet", config, fmt.value, {"input": str(path)}) as w:
@@ -127,15 +116,33 @@ def bench_file(path: Path, config: PreprocessConfig, repeats: int, work: Path) -
                 w.add(samples, index)
             w.commit({})
 
-    write_s, _, _ = _best_cpu_s(write, repeats)
-
     def end_to_end() -> Any:
         report = process_file(path, work, config, fmt=None, overwrite=True)
         if report.status != "written":
             raise RuntimeError(f"{path}: benchmark run failed: {report.errors}")
         return report
 
-    e2e_s, e2e_runs, report = _best_cpu_s(end_to_end, repeats)
+    stages: dict[str, Callable[[], Any]] = {
+        "parse": parse, "read": lambda: list(iter_records(path)), "decode": decode,
+        "build": build, "write": write, "e2e": end_to_end,
+    }  # fmt: skip
+    # Interleaved: each repeat times every stage once, so that the parse baseline and the
+    # end-to-end time of the ratio see the same phases of a shared machine (timed one after
+    # the other in blocks, a slow phase during one block moved the ratio by +-30%).
+    best_s = dict.fromkeys(stages, float("inf"))
+    e2e_runs: list[float] = []
+    report: Any = None
+    for _ in range(max(repeats, 1)):
+        for name, fn in stages.items():
+            start = time.process_time()
+            result = fn()
+            took = time.process_time() - start
+            best_s[name] = min(best_s[name], took)
+            if name == "e2e":
+                e2e_runs.append(took)
+                report = result
+    parse_s, read_s, decode_s = best_s["parse"], best_s["read"], best_s["decode"]
+    build_s, write_s, e2e_s = best_s["build"], best_s["write"], best_s["e2e"]
     return FileBench(
         path=str(path), format=fmt.value, records=report.records, samples=report.samples,
         parse_ms=1e3 * parse_s / n, end_to_end_ms=1e3 * e2e_s / n, decode_ms=1e3 * decode_s / n,
