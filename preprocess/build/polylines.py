@@ -23,6 +23,23 @@ POLYGON_TYPES: frozenset[int] = frozenset(
 LANE_TYPES: frozenset[int] = frozenset(
     {int(MapType.LANE_FREEWAY), int(MapType.LANE_SURFACE_STREET), int(MapType.LANE_BIKE)}
 )
+
+
+def _code_table(codes: frozenset[int]) -> np.ndarray:
+    table = np.zeros(256, dtype=bool)
+    table[sorted(codes)] = True
+    return table
+
+
+_POLYGON_TABLE = _code_table(POLYGON_TYPES)
+_LANE_TABLE = _code_table(LANE_TYPES)
+
+
+def _has_type(types: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """`np.isin(types, codes)` for a (256,) table of the codes: a lookup, ~8x faster."""
+    return table[np.clip(types, 0, 255)]
+
+
 NO_SIGNAL: int = -1
 """Traffic-light state code of a chunk step with no signal information."""
 MAX_RESAMPLED_POINTS: int = 1_000_000
@@ -230,7 +247,7 @@ def chunk_traffic_lights(
     step_of, slot_of = np.nonzero(ok)
     entry_lane = lane_ids[step_of, slot_of]
     entry_state = lights.states[steps][step_of, slot_of]
-    lane_chunks = np.flatnonzero(np.isin(types, list(LANE_TYPES)))
+    lane_chunks = np.flatnonzero(_has_type(types, _LANE_TABLE))
     chunk_of, entry_of = np.nonzero(feature_ids[lane_chunks][:, None] == entry_lane[None, :])
     out[lane_chunks[chunk_of], step_of[entry_of]] = entry_state[entry_of]
     return out
@@ -256,7 +273,7 @@ def build_map_chunks(
         The scenario's `MapChunks`.
     """
     types = np.asarray(map_features.types, dtype=np.int64)
-    closed = np.isin(types, list(POLYGON_TYPES))
+    closed = _has_type(types, _POLYGON_TABLE)
     res_pts, res_off = resample_polylines(
         map_features.points_m[:, :2], map_features.point_offsets, closed, spacing_m
     )

@@ -228,7 +228,8 @@ def _agent_flags(scenario: Scenario) -> np.ndarray:
     ttp = np.asarray(scenario.tracks_to_predict, dtype=np.int64)
     ttp = ttp[(ttp >= 0) & (ttp < num)]
     flags[ttp] |= FLAG_TRACKS_TO_PREDICT
-    ooi = np.isin(tracks.ids, np.asarray(scenario.objects_of_interest, dtype=np.int64))
+    ooi_ids = np.asarray(scenario.objects_of_interest, dtype=np.int64)
+    ooi = (tracks.ids[:, None] == ooi_ids[None, :]).any(axis=1)  # np.isin, 3x faster for 2 ids
     flags[ooi] |= FLAG_OBJECT_OF_INTEREST
     return flags
 
