@@ -241,14 +241,25 @@ def chunk_traffic_lights(
     out = np.full((types.shape[0], steps.shape[0]), NO_SIGNAL, np.int8)
     if lights.lane_ids.shape[1] == 0 or types.shape[0] == 0:
         return out
-    # The valid (step, lane, state) entries, then one comparison of lane chunks against them.
+    # The valid (step, lane, state) entries, then the lane chunks of each entry's lane, found
+    # in the lane chunks sorted by id (a (chunks x entries) comparison and its np.nonzero cost
+    # ~9 ns a pair: 0.4 ms on a real scene).
     lane_ids = lights.lane_ids[steps]  # (S_past, S)
     ok = lights.valid[steps] & (lane_ids >= 0)
     step_of, slot_of = np.nonzero(ok)
     entry_lane = lane_ids[step_of, slot_of]
     entry_state = lights.states[steps][step_of, slot_of]
     lane_chunks = np.flatnonzero(_has_type(types, _LANE_TABLE))
-    chunk_of, entry_of = np.nonzero(feature_ids[lane_chunks][:, None] == entry_lane[None, :])
+    chunk_lane = feature_ids[lane_chunks]
+    order = np.argsort(chunk_lane, kind="stable")
+    sorted_lane = chunk_lane[order]
+    first = np.searchsorted(sorted_lane, entry_lane, side="left")
+    matches = np.searchsorted(sorted_lane, entry_lane, side="right") - first
+    entry_of = np.repeat(np.arange(entry_lane.shape[0]), matches)
+    k = np.arange(entry_of.shape[0]) - np.repeat(np.cumsum(matches) - matches, matches)
+    chunk_of = order[np.repeat(first, matches) + k]
+    # Entries in (step, slot) order, as before: where two slots of one step name the same
+    # lane, the later slot's state is written last and kept.
     out[lane_chunks[chunk_of], step_of[entry_of]] = entry_state[entry_of]
     return out
 

@@ -1,4 +1,4 @@
-"""The batched rankings of the sample builder equal the one-row-at-a-time references.
+"""The batched rankings and lookups of the sample builder against their references.
 
 `nearest_from_distance2_many` and `NeighbourScene.rank_many` rank all samples of a scenario
 at once (issue 6, preprocessing speed); the per-row functions are the reference. Distances
@@ -13,11 +13,13 @@ import pytest
 
 from preprocess.build import polylines
 from preprocess.build.polylines import (
+    chunk_traffic_lights,
     first_per_row,
     nearest_from_distance2,
     nearest_from_distance2_many,
 )
 from preprocess.build.select import NeighbourScene, PairSelection
+from preprocess.womd.scenario import TrafficLights
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -80,3 +82,20 @@ def test_quantise_is_the_ranking_key() -> None:
         0,
         800,
     ]
+
+
+def test_chunk_traffic_lights_known_answer() -> None:
+    # Two past steps, three slots. Step 0: lane 7 GO (slot 0), lane 9 STOP (slot 1), an
+    # invalid slot naming lane 7. Step 1: lane 7 twice (CAUTION, then STOP: the later slot
+    # is kept), a slot with lane -1. Chunks: lane 7 (two chunks), lane 9, a road edge with
+    # id 7 (not a lane: never gets a signal), lane 5 (no signal).
+    lights = TrafficLights(
+        lane_ids=np.array([[7, 9, 7], [7, 7, -1]]),
+        states=np.array([[6, 4, 8], [5, 4, 6]], np.int8),
+        stop_points_m=np.zeros((2, 3, 3)),
+        valid=np.array([[True, True, False], [True, True, True]]),
+    )
+    types = np.array([2, 2, 1, 15, 2], np.int8)  # MapType codes: 2 surface lane, 15 edge
+    ids = np.array([7, 7, 9, 7, 5])
+    got = chunk_traffic_lights(types, ids, lights, np.array([0, 1]))
+    assert got.tolist() == [[6, 4], [6, 4], [4, -1], [-1, -1], [-1, -1]]
