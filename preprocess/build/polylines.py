@@ -13,6 +13,7 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 from preprocess.womd.scenario import MapFeatures, MapType, TrafficLights
 
@@ -22,6 +23,23 @@ POLYGON_TYPES: frozenset[int] = frozenset(
 LANE_TYPES: frozenset[int] = frozenset(
     {int(MapType.LANE_FREEWAY), int(MapType.LANE_SURFACE_STREET), int(MapType.LANE_BIKE)}
 )
+
+
+def _code_table(codes: frozenset[int]) -> np.ndarray:
+    table = np.zeros(256, dtype=bool)
+    table[sorted(codes)] = True
+    return table
+
+
+_POLYGON_TABLE = _code_table(POLYGON_TYPES)
+_LANE_TABLE = _code_table(LANE_TYPES)
+
+
+def _has_type(types: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """`np.isin(types, codes)` for a (256,) table of the codes: a lookup, ~8x faster."""
+    return table[np.clip(types, 0, 255)]
+
+
 NO_SIGNAL: int = -1
 """Traffic-light state code of a chunk step with no signal information."""
 MAX_RESAMPLED_POINTS: int = 1_000_000
@@ -75,25 +93,17 @@ class MapChunks:
         return int(self.types.shape[0])
 
     @functools.cached_property
-    def xy_split(self) -> tuple[np.ndarray, np.ndarray]:
-        """((C, K), (C, K)) contiguous copies of the x and y coordinates (metres).
+    def xy_by_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """((K, C), (K, C)) contiguous x and y coordinates, point index first (metres).
 
-        Distances to the chunks are taken once per agent; strided columns of `points_xy_m`
-        would make each such pass ~2x slower.
+        x is +inf at invalid points: a squared distance through an inf is inf, so
+        `chunk_distance2` takes its minimum without masking the invalid points on every call
+        (same values as masking). Point-major, so that the minimum over a chunk's K points is
+        an elementwise minimum of K contiguous rows: a reduction over the short last axis of
+        (C, K) took 2/3 of the whole distance computation.
         """
-        return (
-            np.ascontiguousarray(self.points_xy_m[..., 0]),
-            np.ascontiguousarray(self.points_xy_m[..., 1]),
-        )
-
-    @functools.cached_property
-    def x_far_m(self) -> np.ndarray:
-        """(C, K) x coordinates with +inf at invalid points (metres).
-
-        A squared distance through an inf is inf, so `chunk_distance2` takes its minimum
-        without masking the invalid points on every call (same values as masking).
-        """
-        return np.where(self.valid, self.xy_split[0], np.inf)
+        x = np.where(self.valid, self.points_xy_m[..., 0], np.inf)
+        return np.ascontiguousarray(x.T), np.ascontiguousarray(self.points_xy_m[..., 1].T)
 
 
 def resample_polylines(
@@ -187,13 +197,27 @@ def chunk_polylines(
     step = chunk_points - 1
     num_chunks = np.where(counts > 0, np.maximum(1, -(-(counts - 1) // step)), 0)
     feat = np.repeat(np.arange(counts.shape[0]), num_chunks)
-    chunk_starts = np.concatenate([[0], np.cumsum(num_chunks)])
-    c_local = np.arange(feat.shape[0]) - chunk_starts[feat]
-    j = c_local[:, None] * step + np.arange(chunk_points)[None, :]
-    valid = j < counts[feat][:, None]
-    idx = offsets[feat][:, None] + np.minimum(j, counts[feat][:, None] - 1)
-    pts = points_xy_m[idx] if points_xy_m.shape[0] else np.zeros((0, chunk_points, 2))
-    pts.reshape(-1, 2)[~valid.ravel()] = 0.0  # np.where(valid, pts, 0.0) without a copy
+    chunk_starts = np.cumsum(num_chunks) - num_chunks
+    # First point of each chunk: the feature's offset + step * (chunk index within it).
+    shift = np.repeat(chunk_starts * step - offsets[:-1], num_chunks)
+    first = np.arange(feat.shape[0]) * step - shift
+    valid = np.arange(chunk_points) < (offsets[1:][feat] - first)[:, None]
+    num_points = points_xy_m.shape[0]
+    # Every chunk is the window of K consecutive points from its first one: one gather of
+    # (K, 2) blocks through a sliding-window view (K zero rows appended so that the last
+    # window fits), instead of an index per point. Only a feature's last chunk can run past
+    # the feature's points; those entries are zeroed, as the invalid points always were.
+    padded = np.zeros((num_points + chunk_points, 2))
+    padded[:num_points] = points_xy_m
+    row = padded.strides[0]
+    windows = as_strided(
+        padded, (num_points + 1, chunk_points, 2), (row, row, padded.strides[1]), writeable=False
+    )
+    pts = windows[first]
+    last = (chunk_starts + num_chunks - 1)[num_chunks > 0]
+    tail = pts[last]
+    tail[~valid[last]] = 0.0
+    pts[last] = tail
     return pts, valid, feat.astype(np.int64)
 
 
@@ -217,14 +241,25 @@ def chunk_traffic_lights(
     out = np.full((types.shape[0], steps.shape[0]), NO_SIGNAL, np.int8)
     if lights.lane_ids.shape[1] == 0 or types.shape[0] == 0:
         return out
-    # The valid (step, lane, state) entries, then one comparison of lane chunks against them.
+    # The valid (step, lane, state) entries, then the lane chunks of each entry's lane, found
+    # in the lane chunks sorted by id (a (chunks x entries) comparison and its np.nonzero cost
+    # ~9 ns a pair: 0.4 ms on a real scene).
     lane_ids = lights.lane_ids[steps]  # (S_past, S)
     ok = lights.valid[steps] & (lane_ids >= 0)
     step_of, slot_of = np.nonzero(ok)
     entry_lane = lane_ids[step_of, slot_of]
     entry_state = lights.states[steps][step_of, slot_of]
-    lane_chunks = np.flatnonzero(np.isin(types, list(LANE_TYPES)))
-    chunk_of, entry_of = np.nonzero(feature_ids[lane_chunks][:, None] == entry_lane[None, :])
+    lane_chunks = np.flatnonzero(_has_type(types, _LANE_TABLE))
+    chunk_lane = feature_ids[lane_chunks]
+    order = np.argsort(chunk_lane, kind="stable")
+    sorted_lane = chunk_lane[order]
+    first = np.searchsorted(sorted_lane, entry_lane, side="left")
+    matches = np.searchsorted(sorted_lane, entry_lane, side="right") - first
+    entry_of = np.repeat(np.arange(entry_lane.shape[0]), matches)
+    k = np.arange(entry_of.shape[0]) - np.repeat(np.cumsum(matches) - matches, matches)
+    chunk_of = order[np.repeat(first, matches) + k]
+    # Entries in (step, slot) order, as before: where two slots of one step name the same
+    # lane, the later slot's state is written last and kept.
     out[lane_chunks[chunk_of], step_of[entry_of]] = entry_state[entry_of]
     return out
 
@@ -249,7 +284,7 @@ def build_map_chunks(
         The scenario's `MapChunks`.
     """
     types = np.asarray(map_features.types, dtype=np.int64)
-    closed = np.isin(types, list(POLYGON_TYPES))
+    closed = _has_type(types, _POLYGON_TABLE)
     res_pts, res_off = resample_polylines(
         map_features.points_m[:, :2], map_features.point_offsets, closed, spacing_m
     )
@@ -290,14 +325,14 @@ def chunk_distance2(chunks: MapChunks, centre_xy_m: np.ndarray) -> np.ndarray:
     the chunks whose bounding box comes within the map radius was tried: in a WOMD scene
     most chunks do, and the gathers cost more than they save.)
     """
-    x, y = chunks.x_far_m, chunks.xy_split[1]
+    x, y = chunks.xy_by_point
     cx, cy = np.asarray(centre_xy_m, dtype=np.float64)
     d2 = x - cx
     d2 *= d2
     dy = y - cy
     dy *= dy
-    d2 += dy  # (C, K): (x - cx)^2 + (y - cy)^2, inf at invalid points
-    return d2.min(axis=1)
+    d2 += dy  # (K, C): (x - cx)^2 + (y - cy)^2, inf at invalid points
+    return d2.min(axis=0)
 
 
 def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> np.ndarray:
@@ -308,6 +343,57 @@ def nearest_from_distance2(d2: np.ndarray, max_chunks: int, radius_m: float) -> 
     inside = np.flatnonzero(d2 <= radius_m * radius_m)
     order = np.lexsort((inside, quantise_distance(np.sqrt(d2[inside]))))
     return inside[order[:max_chunks]].astype(np.int64)
+
+
+def nearest_from_distance2_many(
+    d2: np.ndarray, max_chunks: int, radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """`nearest_from_distance2` of every row of d2 (N, C) at once.
+
+    Returns:
+        ((S,) int64 chunk indices, (N,) int64 how many of them belong to each row): row 0's
+        selection first, then row 1's, ... Each row's selection is the one
+        `nearest_from_distance2(d2[row], ...)` returns (same keys, same order).
+    """
+    rows, inside = np.nonzero(d2 <= radius_m * radius_m)
+    key = quantise_distance(np.sqrt(d2[rows, inside]))
+    return first_per_row(rows, key, inside, d2.shape[0], d2.shape[1], max_chunks)
+
+
+def first_per_row(
+    rows: np.ndarray,
+    key: np.ndarray,
+    index: np.ndarray,
+    num_rows: int,
+    num_index: int,
+    keep: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rank the entries of each row by (key, index) and keep the first `keep` of each row.
+
+    Args:
+        rows: (S,) int64 row of each entry, in [0, num_rows).
+        key: (S,) int64 ranking key (>= 0), smaller first.
+        index: (S,) int64 the entry's index in [0, num_index), the tie-break.
+        num_rows: rows.
+        num_index: bound on the indices.
+        keep: the most entries kept per row.
+
+    Returns:
+        ((S',) int64 indices of the kept entries, row by row, each row ranked; (num_rows,)
+        int64 kept per row).
+    """
+    span = int(key.max()) + 1 if key.shape[0] else 1
+    if num_rows * span * max(num_index, 1) < 2**62:
+        # (row, key, index) packed into one int64 and sorted by value: 10-20x faster here
+        # than a lexsort of the three keys, and the same order (indices are unique per row).
+        packed = np.sort((rows * span + key) * num_index + index)
+        sorted_rows, sorted_index = packed // (span * num_index), packed % num_index
+    else:
+        order = np.lexsort((index, key, rows))
+        sorted_rows, sorted_index = rows[order], index[order]
+    counts = np.bincount(sorted_rows, minlength=num_rows)
+    rank = np.arange(sorted_rows.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+    return sorted_index[rank < keep].astype(np.int64), np.minimum(counts, keep).astype(np.int64)
 
 
 ORDER_RESOLUTION_M: float = 0.1
