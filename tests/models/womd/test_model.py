@@ -8,12 +8,15 @@ from pathlib import Path
 import pytest
 import torch
 
+from models.latent.gaussian import sample_diag_gaussian
 from models.womd.biased_encoder import WomdBiasedEncoder
-from models.womd.config import DT_S, WomdModelConfig
+from models.womd.config import DT_S, ReconForm, WomdModelConfig
 from models.womd.context_gating import MultiContextGating, masked_max_pool
 from models.womd.cvae import WomdCVAE
+from models.womd.features import row_future
 from models.womd.presets import load_preset, preset_names
-from preprocess.data.loader import load_samples
+from models.womd.train_cvae import NoiseScale
+from preprocess.data.loader import PREDICTED_ROW, load_samples
 
 
 @pytest.mark.parametrize("name", ["womd", "womd-small", "womd-tiny"])
@@ -100,12 +103,17 @@ def test_acceleration_decoder_with_zero_output_extrapolates_the_current_velocity
         torch.testing.assert_close(out[:, s], expected, rtol=1e-5, atol=1e-4)
 
 
+def _tiny_cvae() -> WomdCVAE:
+    """A seeded CVAE small enough for loss known-answer tests on the fixture batch."""
+    torch.manual_seed(0)
+    return WomdCVAE(WomdModelConfig(width=8, mlp_hidden=8, mlp_layers=1, cg_blocks=1,
+                                    latent_dim=2, max_agents=4, max_map_chunks=4))
+
+
 def test_elbo_is_finite_and_invariant_to_agent_padding_beyond_max_agents(
     fixture_batch,  # type: ignore[no-untyped-def]
 ) -> None:
-    torch.manual_seed(0)
-    cvae = WomdCVAE(WomdModelConfig(width=8, mlp_hidden=8, mlp_layers=1, cg_blocks=1,
-                                    latent_dim=2, max_agents=4, max_map_chunks=4))
+    cvae = _tiny_cvae()
     loss, parts = cvae.elbo_loss(fixture_batch, 1.0, 0.01, torch.Generator().manual_seed(0))
     assert torch.isfinite(loss) and set(parts) == {"recon_m2", "kl", "ade_m"}
     states = fixture_batch.agent_states.clone()
@@ -121,12 +129,7 @@ def test_learned_noise_elbo_is_the_gaussian_nll_of_the_mean_squared_parts(
     # Known answer: with the same posterior draw, the learned-noise loss is
     # (sum_t |err_t|^2 / (2 s^2) + 2 log s * n_valid + kl_weight * KL_free) / 80, and the
     # reference loss is mean_t |err_t|^2 + kl_weight * KL_free; both share recon_m2 and KL.
-    from models.womd.features import row_future
-    from preprocess.data.loader import PREDICTED_ROW
-
-    torch.manual_seed(0)
-    cvae = WomdCVAE(WomdModelConfig(width=8, mlp_hidden=8, mlp_layers=1, cg_blocks=1,
-                                    latent_dim=2, max_agents=4, max_map_chunks=4))
+    cvae = _tiny_cvae()
     log_s = torch.tensor(0.3)
     ref, parts = cvae.elbo_loss(fixture_batch, 0.5, 0.0, torch.Generator().manual_seed(0))
     got, parts_n = cvae.elbo_loss(fixture_batch, 0.5, 0.0, torch.Generator().manual_seed(0),
@@ -138,8 +141,6 @@ def test_learned_noise_elbo_is_the_gaussian_nll_of_the_mean_squared_parts(
     kl_free = ref - parts["recon_m2"]  # kl_weight * KL with free bits 0
     encoding = cvae.encode(fixture_batch)
     mu_q, logvar_q = cvae.posterior(encoding, fixture_batch)
-    from models.latent.gaussian import sample_diag_gaussian
-
     z = sample_diag_gaussian(mu_q, logvar_q, 1, torch.Generator().manual_seed(0))
     future, _ = row_future(fixture_batch, PREDICTED_ROW)
     sq = ((cvae.decode(encoding, z)[:, 0] - future) ** 2).sum(-1) * valid.float()
@@ -159,9 +160,6 @@ def test_learned_noise_elbo_is_the_gaussian_nll_of_the_mean_squared_parts(
 
 
 def test_learned_noise_is_a_checkpointed_module_with_its_own_optimizer_group() -> None:
-    from models.womd.config import ReconForm
-    from models.womd.train_cvae import NoiseScale
-
     noise = NoiseScale(2.0)
     assert float(noise.log_sigma.detach().exp()) == pytest.approx(2.0)
     assert ReconForm("learned-noise") is ReconForm.LEARNED_NOISE
