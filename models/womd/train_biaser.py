@@ -46,6 +46,7 @@ from models.womd.train_cvae import (
     _paths,
     check_out_dir,
     rank_batch_size,
+    require_full_batch,
     trainer_config,
     wrap_ddp,
 )
@@ -192,6 +193,7 @@ def train_womd_biaser(
                    "seed": cfg.seed, "fixed_roles": True}
     train = ShardStream(data, per_rank, rank=ctx.rank, world_size=ctx.world_size,
                         num_workers=preset.data.num_workers, **stream_args)  # type: ignore[arg-type]
+    require_full_batch(train, cfg.batch_size, "biaser.batch_size", ctx)
     train_cache = ShardStream(data, max(1, CACHE_FORECASTS_PER_CHUNK // cfg.k1), shuffle=False,
                               drop_last=False, **stream_args)  # type: ignore[arg-type]
     val_stream = ShardStream(val_data, per_rank, preset.data.shuffle_buffer,

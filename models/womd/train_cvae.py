@@ -89,6 +89,26 @@ def rank_batch_size(batch_size: int, ctx: DistContext, field: str) -> int:
     return batch_size // ctx.world_size
 
 
+def require_full_batch(stream: ShardStream, batch_size: int, field: str,
+                       ctx: DistContext) -> None:
+    """Refuse training data too small for one optimiser step per epoch (batches drop the rest).
+
+    Raises:
+        OptionError: of ``--data`` (one line, exit code 2), with its sample count and the
+            batch option.
+    """
+    if stream.steps_per_epoch() > 0:
+        return
+    from models.registry import OptionError
+
+    ranks = f" over {ctx.world_size} processes" if ctx.world_size > 1 else ""
+    raise OptionError(
+        "--data",
+        f"{stream.num_samples} training samples make no full batch of {field} "
+        f"{batch_size}{ranks}, so an epoch would take no step; give more data or a smaller "
+        f"{field}")
+
+
 def check_out_dir(out_dir: Path, resume: bool) -> None:
     """Refuse early (before any cache or file is written) what the trainer would refuse.
 
@@ -291,6 +311,7 @@ def train_womd_cvae(
     cost = womd_cost_config(preset.cost)
     train, val = make_streams(preset, rank_batch_size(cfg.batch_size, ctx, "cvae.batch_size"),
                               cfg.seed, data, val_data, ctx)
+    require_full_batch(train, cfg.batch_size, "cvae.batch_size", ctx)
     generator = seeded_setup(cfg.seed, preset.torch_threads)
     task = WomdCVAETask(preset, train, val, ctx)
     if ctx.is_main:

@@ -192,3 +192,29 @@ def test_cli_errors_are_one_line_naming_the_option(womd_shards: Path, tmp_path: 
     assert as_cvae.exit_code == 2
     assert "a biaser checkpoint, expected a cvae one" in as_cvae.output
     assert "Traceback" not in as_cvae.output and not (tmp_path / "x").exists()
+
+
+def test_data_too_small_for_one_batch_is_refused_before_anything_is_written(
+        womd_shards: Path, tmp_path: Path, trained_pair: tuple[Path, Path]) -> None:
+    # a batch of 64 is larger than the 21 fixture samples: with drop_last every
+    # epoch would take no optimiser step (and a 200-epoch run would save an untrained model)
+    from typer.testing import CliRunner
+
+    from models.womd.presets import preset_path
+    from rapcli.main import app
+
+    preset = json.loads(preset_path("womd-tiny").read_text())
+    for phase in ("cvae", "biaser"):
+        preset[phase]["batch_size"] = 64
+    big_batch = tmp_path / "womd-tiny-batch64.json"
+    big_batch.write_text(json.dumps(preset))
+    runner = CliRunner(env={"COLUMNS": "400"})
+    for phase, extra in (("cvae", []), ("biaser", ["--cvae", str(trained_pair[0])])):
+        out = tmp_path / phase
+        result = runner.invoke(app, ["train", phase, "--preset", str(big_batch), "--data",
+                                     str(womd_shards), "--val-data", str(womd_shards),
+                                     "--out", str(out), *extra])
+        assert result.exit_code == 2, result.output
+        assert (f"Invalid value for --data: 21 training samples make no full batch of "
+                f"{phase}.batch_size 64") in result.output
+        assert "Traceback" not in result.output and not out.exists()
