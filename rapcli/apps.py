@@ -10,7 +10,7 @@ Errors in command-line values are printed by click as one line (`Error: Invalid 
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 
@@ -73,3 +73,24 @@ app.add_typer(plot_app, name="plot")
 app.add_typer(bench_app, name="bench")
 app.add_typer(fixtures_app, name="fixtures")
 app.add_typer(sim_app, name="sim")
+
+
+def is_main_process() -> bool:
+    """Return False on the non-zero ranks of a torchrun launch (RANK set and not 0)."""
+    import os
+
+    return os.environ.get("RANK", "0") == "0"
+
+
+EVAL_KEPT = "an evaluation writes its files only at the end, each whole; rerun it to get them"
+
+
+def exit_interrupted(kept: str) -> NoReturn:
+    """After Ctrl-C: one line saying what was kept, then exit 130 (128 + SIGINT), as a shell would.
+
+    Typer alone ends a KeyboardInterrupt with a silent exit 130, which leaves a user guessing
+    whether the run's files are usable. Only the main process prints (one line per launch).
+    """
+    if is_main_process():
+        typer.secho(f"interrupted (Ctrl-C): {kept}", err=True, fg=typer.colors.YELLOW)
+    raise typer.Exit(code=130)

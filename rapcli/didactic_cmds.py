@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rapcli.apps import app, plot_app, train_app
+from rapcli.apps import EVAL_KEPT, app, exit_interrupted, plot_app, train_app
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
@@ -60,13 +60,28 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(code=2)
 
 
-def _run(call: Callable[[], Any]) -> Any:
-    """Run a family entry point; option and checkpoint errors become one line, exit 2."""
+def _training_kept(out: Path) -> str:
+    """Say what an interrupted training run leaves in OUT (checkpoints are atomic)."""
+    from models.training.checkpoint import LAST_NAME
+
+    last = out / LAST_NAME
+    if last.is_file():
+        return f"{last} holds the last finished epoch; add --resume to continue from it"
+    return f"no epoch finished, so {out} holds no checkpoint"
+
+
+def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
+    """Run a family entry point; option and checkpoint errors become one line, exit 2.
+
+    `kept` says, after Ctrl-C, what the interrupted call left behind (exit 130).
+    """
     from models.registry import OptionError
     from models.training.checkpoint import CheckpointError
 
     try:
         return call()
+    except KeyboardInterrupt:
+        exit_interrupted(kept() if kept is not None else "nothing was written")
     except OptionError as exc:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
     except CheckpointError as exc:
@@ -96,7 +111,8 @@ def train_cvae_cmd(
     resolved = _load_any(preset)
     request = TrainCVAERequest(out=out, resume=resume, epochs=epochs, data=data,
                                val_data=val_data, progress=progress)
-    _echo_training(_run(lambda: family_of(resolved).train_cvae(resolved, request)))
+    _echo_training(_run(lambda: family_of(resolved).train_cvae(resolved, request),
+                        kept=lambda: _training_kept(out)))
 
 
 @train_app.command("biaser")
@@ -119,7 +135,8 @@ def train_biaser_cmd(
     request = TrainBiaserRequest(cvae=cvae, out=out, resume=resume, epochs=epochs, data=data,
                                  val_data=val_data, condition_on_ego_plan=condition_on_ego_plan,
                                  progress=progress)
-    _echo_training(_run(lambda: family_of(resolved).train_biaser(resolved, request)))
+    _echo_training(_run(lambda: family_of(resolved).train_biaser(resolved, request),
+                        kept=lambda: _training_kept(out)))
 
 
 def _print_table(title: str, columns: list[str], rows: list[list[str]]) -> None:
@@ -181,7 +198,8 @@ def eval_cmd(
     request = EvalRequest(cvae=cvae, biaser=biaser, out=out, sigmas=sigmas, data=data,
                           val_size=val_size, reference_samples=reference_samples,
                           futures=futures, plot=plot, progress=progress)
-    summary = _run(lambda: family_of(resolved).evaluate(resolved, request))
+    summary = _run(lambda: family_of(resolved).evaluate(resolved, request),
+                   kept=lambda: EVAL_KEPT)
     _print_table(summary.title, summary.columns, summary.rows)
     for path in summary.paths:
         typer.echo(f"wrote {path}")

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 
-from rapcli.apps import app, bench_app, plot_app
+from rapcli.apps import EVAL_KEPT, app, bench_app, exit_interrupted, plot_app
 
 if TYPE_CHECKING:
     from models.womd.table2 import Table2Config, Table2Result
@@ -92,6 +92,8 @@ def womd_eval(
         )
         result, paths = run_table2(cvae, biaser, data, out, config, futures_path=futures,
                                    device=device, progress=progress)
+    except KeyboardInterrupt:
+        exit_interrupted(EVAL_KEPT)
     except (ValueError, OSError) as exc:
         _fail(exc)
     _print_table(result, config)
