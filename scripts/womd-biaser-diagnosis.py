@@ -3,13 +3,22 @@
     .venv/bin/python scripts/womd-biaser-diagnosis.py CVAE_DIR BIASER_DIR SHARDS [SIGMA] [SCENES]
 
 Over the first SCENES (default 300) scenes, at risk level SIGMA (default 0.95), with 256
-unbiased samples as the reference: the biased latent's standard deviation as a fraction of
-the prior's, its mean shift in prior standard deviations, the share of biased samples whose
-cost reaches the unbiased samples' SIGMA quantile, the reference CVaR, the biased mean cost
-(64 samples), and what a diagonal Gaussian fitted to the unbiased latents of the top
-(1 - SIGMA) costs reaches (the "oracle": how close the biaser's family of distributions can
-come). Each as the mean over all scenes and over those with a reference above 0.3.
-docs/womd.md reads its output.
+unbiased samples per scene as the reference. The "used" latent dimensions are those the CVAE's
+posterior moves from the prior (mean |posterior mean - prior mean| above 0.3, as in
+scripts/womd-calibration.py); the others barely change a forecast.
+
+The "oracle" is a diagonal Gaussian fitted to the unbiased latents of the top (1 - SIGMA)
+costs of each scene: how close the biaser's family of distributions can come. Printed:
+- per used dimension: the biased and the oracle standard deviation as a fraction of the
+  prior's, and their mean shifts from the prior's mean in prior standard deviations; the
+  per-scene correlation of the two shifts and their mean distance;
+- the same two figures averaged over the unused dimensions;
+- mean costs (64 samples each) of: the biased encoder; the oracle; the biased encoder with its
+  unused dimensions set back to the prior; the biased encoder with the oracle's used
+  dimensions. The last two say whether the shortfall lies in the used or the unused
+  dimensions.
+Each cost as the mean over all scenes and over those with a reference above 0.3. docs/womd.md
+reads its output.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ import sys
 from pathlib import Path
 
 import torch
+from torch import Tensor
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -30,6 +40,15 @@ from preprocess.data.loader import RoleAssignment, iter_batches, shard_paths  # 
 
 REFERENCE_SAMPLES = 256
 BIASED_SAMPLES = 64
+USED_OFFSET = 0.3
+
+
+def _swap(base_mu: Tensor, base_lv: Tensor, mu: Tensor, lv: Tensor,
+          dims: Tensor) -> tuple[Tensor, Tensor]:
+    """Return (base_mu, base_lv) with the dimensions `dims` taken from (mu, lv)."""
+    out_mu, out_lv = base_mu.clone(), base_lv.clone()
+    out_mu[:, dims], out_lv[:, dims] = mu[:, dims], lv[:, dims]
+    return out_mu, out_lv
 
 
 def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
@@ -38,44 +57,84 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
     torch.set_num_threads(1)
     f = load_forecaster(cvae_dir, biaser_dir, device="cpu")
     gen = torch.Generator().manual_seed(0)
-    n_top = max(1, math.ceil((1.0 - sigma) * REFERENCE_SAMPLES))
-    rows: dict[str, list[torch.Tensor]] = {k: [] for k in (
-        "std_ratio", "shift_in_prior_std", "share_in_top", "reference", "biased_mean_cost",
-        "oracle_mean_cost")}
+    n_top = max(2, math.ceil((1.0 - sigma) * REFERENCE_SAMPLES))
+    batches = []
     n = 0
     for batch in iter_batches(shard_paths(shards), batch_size=100, roles=RoleAssignment.STORED):
-        tb = batch.to(f.device)
-        with torch.no_grad():
-            ctx = f.encode(tb)
-            mu_p, logvar_p = ctx.prior_mu, ctx.prior_logvar
-            std_p = (0.5 * logvar_p).exp()
-            z = sample_diag_gaussian(mu_p, logvar_p, REFERENCE_SAMPLES, gen)
-            costs = f.cost(tb, f.adapter.decode(ctx, z).float()).double()  # type: ignore[attr-defined]
-            sig = torch.full((len(batch),), sigma)
-            mu_b, logvar_b = f.adapter.biased(ctx, _indexed(tb), sig)  # type: ignore[attr-defined]
-            z_b = sample_diag_gaussian(mu_b, logvar_b, BIASED_SAMPLES, gen)
-            biased = f.cost(tb, f.adapter.decode(ctx, z_b).float()).double()  # type: ignore[attr-defined]
-            top = costs.argsort(-1, descending=True)[:, :n_top]
-            z_top = torch.gather(z, 1, top[..., None].expand(-1, -1, z.shape[-1]))
-            spread = z_top.std(1, keepdim=True) if n_top > 1 else torch.zeros_like(z_top)
-            z_o = z_top.mean(1, keepdim=True) + spread * torch.randn(
-                z.shape[0], BIASED_SAMPLES, z.shape[-1], generator=gen)
-            oracle = f.cost(tb, f.adapter.decode(ctx, z_o).float()).double()  # type: ignore[attr-defined]
-        quantile = costs.quantile(sigma, dim=-1, keepdim=True)
-        rows["std_ratio"].append(((0.5 * logvar_b).exp() / std_p).mean(-1))
-        rows["shift_in_prior_std"].append(((mu_b - mu_p) / std_p).norm(dim=-1))
-        rows["share_in_top"].append((biased >= quantile).double().mean(-1))
-        rows["reference"].append(cvar(costs, sigma))
-        rows["biased_mean_cost"].append(biased.mean(-1))
-        rows["oracle_mean_cost"].append(oracle.mean(-1))
+        batches.append(batch)
         n += len(batch)
         if n >= max_scenes:
             break
-    table = {k: torch.cat(v).double() for k, v in rows.items()}
+    rows: dict[str, list[Tensor]] = {}
+
+    def add(key: str, value: Tensor) -> None:
+        rows.setdefault(key, []).append(value.double())
+
+    for batch in batches:
+        tb = batch.to(f.device)
+        with torch.no_grad():
+            ctx = f.encode(tb)
+            mu_p, lv_p = ctx.prior_mu, ctx.prior_logvar
+            std_p = (0.5 * lv_p).exp()
+            mu_q, _ = f.cvae.posterior(ctx.encoding, tb)  # type: ignore[attr-defined]
+            z = sample_diag_gaussian(mu_p, lv_p, REFERENCE_SAMPLES, gen)
+
+            costs = f.cost(tb, f.adapter.decode(ctx, z).float()).double()  # type: ignore[attr-defined]
+            mu_b, lv_b = f.adapter.biased(ctx, _indexed(tb), torch.full((len(batch),), sigma))  # type: ignore[attr-defined]
+            top = costs.argsort(-1, descending=True)[:, :n_top]
+            z_top = torch.gather(z, 1, top[..., None].expand(-1, -1, z.shape[-1]))
+            mu_o, lv_o = z_top.mean(1), 2.0 * z_top.std(1).clamp(min=1e-6).log()
+        add("offset_q", (mu_q - mu_p).abs())
+        add("ratio_b", (0.5 * lv_b).exp() / std_p)
+        add("ratio_o", (0.5 * lv_o).exp() / std_p)
+        add("shift_b", (mu_b - mu_p) / std_p)
+        add("shift_o", (mu_o - mu_p) / std_p)
+        add("reference", cvar(costs, sigma))
+        # the four mean costs need the used dimensions: computed after the first pass
+        add("_mu_b", mu_b), add("_lv_b", lv_b), add("_mu_o", mu_o), add("_lv_o", lv_o)
+        add("_mu_p", mu_p), add("_lv_p", lv_p)
+    table = {k: torch.cat(v) for k, v in rows.items()}
+    used = (table["offset_q"].mean(0) > USED_OFFSET).nonzero().flatten()
+    unused = (table["offset_q"].mean(0) <= USED_OFFSET).nonzero().flatten()
     risky = table["reference"] > 0.3
-    print(f"sigma {sigma}; {n} scenes, {int(risky.sum())} with a reference above 0.3")
-    for key, values in table.items():
-        print(f"{key}: all {values.mean():.3f}, reference > 0.3 {values[risky].mean():.3f}")
+    print(f"sigma {sigma}; {n} scenes, {int(risky.sum())} with a reference above 0.3; "
+          f"used latent dimensions {used.tolist()} of {table['offset_q'].shape[1]}")
+    for d in used.tolist():
+        sb, so = table["shift_b"][:, d], table["shift_o"][:, d]
+        corr = torch.corrcoef(torch.stack([sb, so]))[0, 1]
+        print(f"dim {d}: std ratio biased {table['ratio_b'][:, d].mean():.2f}, oracle "
+              f"{table['ratio_o'][:, d].mean():.2f}; shift biased {sb.mean():+.2f}, oracle "
+              f"{so.mean():+.2f} (mean |difference| {(sb - so).abs().mean():.2f}, "
+              f"correlation {corr:.2f})")
+    if len(unused):
+        print(f"unused dims: std ratio biased {table['ratio_b'][:, unused].mean():.2f}, oracle "
+              f"{table['ratio_o'][:, unused].mean():.2f}; mean |shift| biased "
+              f"{table['shift_b'][:, unused].abs().mean():.2f}, oracle "
+              f"{table['shift_o'][:, unused].abs().mean():.2f}")
+    costs_of: dict[str, list[Tensor]] = {k: [] for k in (
+        "reference", "biased", "oracle", "biased, unused dims at the prior",
+        "biased, used dims from the oracle")}
+    start = 0
+    for batch in batches:
+        tb = batch.to(f.device)
+        sl = slice(start, start + len(batch))
+        start += len(batch)
+        mu_b, lv_b = table["_mu_b"][sl].float(), table["_lv_b"][sl].float()
+        mu_o, lv_o = table["_mu_o"][sl].float(), table["_lv_o"][sl].float()
+        mu_p, lv_p = table["_mu_p"][sl].float(), table["_lv_p"][sl].float()
+        with torch.no_grad():
+            ctx = f.encode(tb)
+            cases = {"biased": (mu_b, lv_b), "oracle": (mu_o, lv_o),
+                     "biased, unused dims at the prior": _swap(mu_p, lv_p, mu_b, lv_b, used),
+                     "biased, used dims from the oracle": _swap(mu_b, lv_b, mu_o, lv_o, used)}
+            for key, (mu, lv) in cases.items():
+                zs = sample_diag_gaussian(mu, lv, BIASED_SAMPLES, gen)
+                c = f.cost(tb, f.adapter.decode(ctx, zs).float()).double()  # type: ignore[attr-defined]
+                costs_of[key].append(c.mean(-1))
+        costs_of["reference"].append(table["reference"][sl])
+    for key, values in costs_of.items():
+        v = torch.cat(values)
+        print(f"mean cost, {key}: all {v.mean():.3f}, reference > 0.3 {v[risky].mean():.3f}")
 
 
 if __name__ == "__main__":
