@@ -207,3 +207,40 @@ def cvar_from_sorted(sorted_costs: Tensor, sigma: Tensor) -> Tensor:
     denom = torch.where(near_one, torch.ones_like(sigma), 1.0 - sigma)
     estimate = value_at_risk + (tail_sum - count * value_at_risk) / (n * denom)
     return torch.where(near_one, sorted_costs[:, -1], estimate)
+
+
+def cvar_tail_weights(n: int, sigma: Tensor, m: int) -> tuple[Tensor, Tensor]:
+    """Weights of the top ``m`` of ``n`` equally weighted samples in their CVaR (Hong et al.).
+
+    With costs sorted *descending* (position 0 the largest), CVaR_sigma = sum_j w_j c_j over
+    j < m whenever the CVaR's tail (the VaR sample and every larger one, the same index rule
+    as :func:`cvar_from_sorted`) lies within the top m: every sample above the VaR sample
+    weighs 1 / (n (1 - sigma)), the VaR sample the rest, so the weights sum to 1; sigma above
+    1 - CVAR_MAX_EPS puts all the weight on the maximum.
+
+    Args:
+        n: number of samples (K1).
+        sigma: (B,) risk levels in [0, 1].
+        m: how many of the largest samples are available (1 <= m <= n).
+
+    Returns:
+        (B, m) weights (rows of zeros where the tail does not fit) and a (B,) bool mask of
+        the rows whose tail fits in the top m.
+    """
+    if not 1 <= m <= n:
+        raise ValueError(f"cvar_tail_weights: need 1 <= m <= n, got m={m}, n={n}")
+    s = sigma.double()
+    cum_w = torch.arange(1, n + 1, dtype=torch.float64, device=sigma.device) / n
+    var_idx = (cum_w.unsqueeze(0) < (s.unsqueeze(-1) - _CUMSUM_TOL)).sum(-1).clamp(max=n - 1)
+    above = n - 1 - var_idx  # samples strictly above the VaR sample
+    near_one = s > 1.0 - CVAR_MAX_EPS
+    each = 1.0 / (n * torch.where(near_one, torch.ones_like(s), 1.0 - s))
+    j = torch.arange(m, device=sigma.device).unsqueeze(0)
+    weights = torch.where(j < above.unsqueeze(-1), each.unsqueeze(-1), torch.zeros(1, dtype=s.dtype,
+                          device=sigma.device))
+    weights = torch.where(j == above.unsqueeze(-1), (1.0 - above * each).unsqueeze(-1), weights)
+    first = (j == 0).to(s.dtype)
+    weights = torch.where(near_one.unsqueeze(-1), first, weights)
+    fits = near_one | (above < m)
+    weights = torch.where(fits.unsqueeze(-1), weights, torch.zeros_like(weights))
+    return weights.to(sigma.dtype if sigma.is_floating_point() else torch.float32), fits
