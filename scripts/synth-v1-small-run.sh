@@ -3,7 +3,8 @@
 # the truth columns, the forecast figure; each stage's wall time logged.
 #   SYNTH_V1=/path/to/synth-v1 OUT=runs/synth-v1-small bash scripts/synth-v1-small-run.sh
 # Optional: STAGES (default "cvae biaser eval plot"), CVAE_EPOCHS / BIASER_EPOCHS (default:
-# the preset's), PRESET (default womd-small).
+# the preset's), PRESET (default womd-small), PLAN=1 (train and evaluate the biased encoder
+# conditioned on the ego's plan: `rap train biaser --condition-on-ego-plan`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 D=${SYNTH_V1:-/data/synth-v1}; R=${OUT:-runs/synth-v1-small}; rap=.venv/bin/rap
@@ -12,6 +13,7 @@ export OMP_NUM_THREADS=1 COLUMNS=110
 cvae_epochs=(); biaser_epochs=()
 [ -n "${CVAE_EPOCHS:-}" ] && cvae_epochs=(--epochs "$CVAE_EPOCHS")
 [ -n "${BIASER_EPOCHS:-}" ] && biaser_epochs=(--epochs "$BIASER_EPOCHS")
+[ "${PLAN:-0}" = 1 ] && biaser_epochs+=(--condition-on-ego-plan)
 t0=$(date +%s)
 for stage in $STAGES; do
   ts=$(date +%s)
