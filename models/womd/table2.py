@@ -63,6 +63,8 @@ TRUTH_COLUMNS: Final[tuple[str, ...]] = (
     "true_cvar", "rap_true_error", "rap_true_abs_error", "cvae_true_error",
     "cvae_true_abs_error", "reference_true_error", "reference_true_abs_error",
 )  # fmt: skip
+CURVE_SEED_OFFSET: Final[int] = 1_000_033
+"""The risk-vs-samples curves draw from seed + this, apart from the table's own draws."""
 MODEL_CV: Final[str] = "constant velocity"
 MODEL_CVAE: Final[str] = "unbiased CVAE"
 MODEL_RAP: Final[str] = "RAP"
@@ -235,6 +237,8 @@ def evaluate_table2(
     if not forecaster.has_biaser:
         raise ValueError("--biaser: Table 2's RAP rows need a trained biased encoder")
     generator = make_generator(forecaster.device, config.seed)
+    # The curves draw from their own stream, so that --plot leaves every table cell as it is.
+    curve_generator = make_generator(forecaster.device, config.seed + CURVE_SEED_OFFSET)
     counts = Table2Counts()
     col = _Collector()
     curve_parts: dict[str, dict[str, list[Tensor]]] = {}
@@ -254,8 +258,9 @@ def evaluate_table2(
         gt = tb.agent_states[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:, :2].float()
         ctx = forecaster.encode(tb)
 
-        def draw(n: int, sigma: float | None, tb: Any = tb, ctx: Any = ctx) -> Tensor:
-            return forecaster.sample(ctx, tb, n, sigma=sigma, generator=generator).float()
+        def draw(n: int, sigma: float | None, tb: Any = tb, ctx: Any = ctx,
+                 gen: torch.Generator = generator) -> Tensor:
+            return forecaster.sample(ctx, tb, n, sigma=sigma, generator=gen).float()
 
         cv = constant_velocity_batch(tb)[:, None].float()
         col.add(MODEL_CV, "min_fde", compute_min_fde(cv, gt))
@@ -284,7 +289,8 @@ def evaluate_table2(
 
         want_curve = config.plot and counts.evaluated - len(sub) < config.curve_max_scenes
         if want_curve:
-            curve_unbiased = forecaster.cost(tb, draw(config.curve_max_samples, None)).double()
+            curve_unbiased = forecaster.cost(
+                tb, draw(config.curve_max_samples, None, gen=curve_generator)).double()
 
         for sigma in config.sigmas:
             key = _rap_key(sigma)
@@ -311,7 +317,8 @@ def evaluate_table2(
                 col.add(key, "reference_true_error", ref_err)
                 col.add(key, "reference_true_abs_error", ref_err.abs())
             if want_curve:
-                curve_biased = forecaster.cost(tb, draw(config.curve_max_samples, sigma))
+                curve_biased = forecaster.cost(
+                    tb, draw(config.curve_max_samples, sigma, gen=curve_generator))
                 curves = risk_error_curves(curve_biased.double(), curve_unbiased, reference,
                                            sigma, counts_axis)
                 for label, errors in curves.items():

@@ -58,6 +58,15 @@ def test_eval_and_plot(tiny_pair: tuple[Path, Path], fixture_shards: Path, futur
         assert float(row["min_fde_mean"]) <= float(row["fde_mean"]) + 1e-9
     payload = json.loads((out / "table2.json").read_text())
     assert payload["counts"]["excluded_no_final_step"] >= 1  # an agent leaves early
+    # the curves draw from their own stream: without --plot every cell is the same
+    plain = tmp_path / "eval-no-plot"
+    again = runner.invoke(app, [
+        "eval", "--cvae", str(cvae), "--biaser", str(biaser), "--data", str(fixture_shards),
+        "--sigma", "0", "0.5", "0.95", "1", "--out", str(plain), "--reference-samples", "32",
+        "--futures", str(futures_file), "--no-progress"])
+    assert again.exit_code == 0, again.output
+    with open(plain / "table2.csv") as fh:
+        assert list(csv.DictReader(fh)) == rows
     assert set(payload["truth_comparison"]) == {"0", "0.5", "0.95", "1"}
     assert (out / "risk_vs_samples.png").stat().st_size > 10_000
     scene_png = tmp_path / "scene.png"
