@@ -305,16 +305,14 @@ def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
     alpha, beta = penalty_weights(config.schedule, epoch)
     kl_mean = kl.mean()
     loss = alpha * risk_loss + beta * kl_mean
-    tail: Tensor | None = None
+    metrics = {"loss": loss.detach(), "risk_loss": risk_loss.detach(), "kl": kl_mean.detach(),
+               "risk_error": error.mean().detach()}
     if config.tail_weight > 0:
         if tail_cache is None:
             raise ValueError("algorithm1_step: tail_weight > 0 needs the tail latents cache")
         tail = tail_nll(mu_b, logvar_b, _reference_rows(tail_cache, ids, costs.device), sigma,
                         config.k1).mean()
         loss = loss + config.tail_weight * tail
-    metrics = {"loss": loss.detach(), "risk_loss": risk_loss.detach(), "kl": kl_mean.detach(),
-               "risk_error": error.mean().detach()}
-    if tail is not None:
         metrics["tail_nll"] = tail.detach()
     return StepOutput(loss, metrics, alpha, beta)
 

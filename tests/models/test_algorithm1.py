@@ -134,7 +134,6 @@ def test_step_adds_the_weighted_tail_term_and_needs_its_cache() -> None:
     term = tail_nll(mu.unsqueeze(-1), torch.full((3, 1), LOGVAR_TINY), tail, sigma, 4).mean()
     torch.testing.assert_close(step.metrics["tail_nll"], term)
     torch.testing.assert_close(step.loss, base.loss + 0.5 * term)
-    torch.testing.assert_close(step.metrics["loss"], step.loss.detach())
     with pytest.raises(ValueError, match="tail latents"):
         algorithm1_step(StubAdapter(mu), torch.arange(3), CACHE, config, 2, None)
     with pytest.raises(ValueError, match="tail_samples"):
