@@ -12,13 +12,7 @@ Per training batch:
    decoder, r_hat = the mean of their costs;
 4. loss = alpha rho(r_hat - r) + beta KL(q_psi || q_phi1(z | x)), rho the asymmetric loss
    (:func:`models.objectives.asymmetric_risk_loss`), alpha / beta from the penalty schedule
-   after ``epoch - 1`` completed epochs (:func:`penalty_weights`);
-5. optionally (``tail_weight`` > 0; not in the paper) + tail_weight x the CVaR-weighted mean
-   negative log-likelihood, per latent dimension, under q_psi of the cached unbiased latents
-   whose costs make up r (:func:`tail_nll`). The CVaR is the mean cost under the prior
-   restricted to its costliest (1 - sigma) share, so that restricted prior is a distribution
-   whose mean cost is exactly r; the term fits q_psi to it, a gradient that does not vanish
-   where the biased samples see a flat cost.
+   after ``epoch - 1`` completed epochs (:func:`penalty_weights`).
 
 The context of a scene is encoded once (``encode_context``) and reused by its prior, its
 biased encoder and every latent sample. Batches and contexts are opaque here: the adapter
@@ -55,7 +49,7 @@ from models.objectives import (
     asymmetric_risk_loss,
     sample_sigma,
 )
-from models.risk import cvar_from_sorted, cvar_tail_weights
+from models.risk import cvar_from_sorted
 
 BatchT_contra = TypeVar("BatchT_contra", contravariant=True)
 CtxT = TypeVar("CtxT")
@@ -138,9 +132,6 @@ class Algorithm1Config:
         val_sigmas: risk levels of the validation risk error.
         val_risk_samples: biased samples of the validation risk error (4).
         selection: validation metric of ``best.pt``.
-        tail_weight: weight of the tail-likelihood term (0: the paper's loss alone).
-        tail_samples: M, the costliest unbiased latents kept per scene for that term; it
-            acts on the scenes whose sigma has its CVaR tail within them (sigma >= 1 - M / K1).
     """
 
     k1: int
@@ -153,16 +144,8 @@ class Algorithm1Config:
     val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 0.95, 1.0)
     val_risk_samples: int = VAL_RISK_SAMPLES
     selection: BiaserSelection = BiaserSelection.MEAN_ABS_ERROR
-    tail_weight: float = 0.0
-    tail_samples: int = 0
 
     def __post_init__(self) -> None:
-        if not self.tail_weight >= 0:
-            raise ValueError(f"Algorithm1Config.tail_weight must be >= 0, got {self.tail_weight!r}")
-        if self.tail_weight > 0 and not (isinstance(self.tail_samples, int)
-                                         and 1 <= self.tail_samples <= self.k1):
-            raise ValueError(f"Algorithm1Config.tail_samples must be an integer in [1, k1 = "
-                             f"{self.k1}] when tail_weight > 0, got {self.tail_samples!r}")
         for name in ("k1", "k2", "val_risk_samples"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -234,48 +217,18 @@ def biased_costs(adapter: Algorithm1Adapter[B, C], batch: B, ctx: C, sigma: Tens
         generator: seeds the latents.
         sampling: i.i.d. or RQMC latents.
     """
-    costs, kl, _, _ = _biased_costs(adapter, batch, ctx, sigma, n_samples, generator, sampling)
-    return costs, kl
-
-
-def _biased_costs(adapter: Algorithm1Adapter[B, C], batch: B, ctx: C, sigma: Tensor,
-                  n_samples: int, generator: torch.Generator | None,
-                  sampling: LatentSampling) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """:func:`biased_costs` and the biased distribution (mu_b, logvar_b) it sampled."""
     mu_x, logvar_x = adapter.prior(ctx)
     mu_b, logvar_b = adapter.biased(ctx, batch, sigma)
     z = draw_latents(mu_b, logvar_b, n_samples, generator, sampling)
     costs = adapter.cost(batch, adapter.decode(ctx, z).float())
     kl = kl_diag_gaussians(mu_b.float(), logvar_b.float(), mu_x.float(),
                            logvar_x.float()).sum(-1)
-    return costs, kl, mu_b, logvar_b
-
-
-def tail_nll(mu: Tensor, logvar: Tensor, tail_z: Tensor, sigma: Tensor, k1: int) -> Tensor:
-    """CVaR-weighted negative log-likelihood of the costliest unbiased latents, per dimension.
-
-    Args:
-        mu: (B, D) biased means.
-        logvar: (B, D) biased log-variances.
-        tail_z: (B, M, D) the M costliest of a scene's K1 unbiased latents, costliest first.
-        sigma: (B,) risk levels.
-        k1: K1, the number of unbiased samples the M were taken from.
-
-    Returns:
-        (B,) sum_j w_j (-log N(z_j; mu, diag exp(logvar))) / D without the constant
-        log(2 pi) / 2, w the CVaR weights of :func:`models.risk.cvar_tail_weights`; 0 for
-        the scenes whose tail does not fit in the M (so their mean is not a fit to the tail).
-    """
-    weights, _ = cvar_tail_weights(k1, sigma.float(), tail_z.shape[1])
-    mu32, lv32 = mu.float().unsqueeze(1), logvar.float().unsqueeze(1)
-    nll = 0.5 * ((tail_z.float() - mu32).pow(2) * torch.exp(-lv32) + lv32).mean(-1)  # (B, M)
-    return (weights * nll).sum(-1)
+    return costs, kl
 
 
 def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
                     config: Algorithm1Config, epoch: int,
-                    generator: torch.Generator | None,
-                    tail_cache: Tensor | None = None) -> StepOutput:
+                    generator: torch.Generator | None) -> StepOutput:
     """Loss of Algorithm 1 on one batch (the caller backpropagates and steps).
 
     Args:
@@ -286,8 +239,6 @@ def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
         config: Algorithm 1 settings.
         epoch: 1-based training epoch (for the penalty schedule).
         generator: seeds sigma and the latents (drawn in this order).
-        tail_cache: (N, M, D) the costliest unbiased latents of the training scenes
-            (:func:`unbiased_sorted_costs_and_tail`); needed when ``config.tail_weight`` > 0.
 
     Returns:
         The loss and its parts.
@@ -296,10 +247,10 @@ def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
     ctx = adapter.encode_context(batch)
     mu_x, _ = adapter.prior(ctx)
     sigma = sigma_cpu.to(mu_x.device)
-    costs, kl, mu_b, logvar_b = _biased_costs(adapter, batch, ctx, sigma, config.k2, generator,
-                                              config.latent_sampling)
-    ids = adapter.scene_ids(batch)
-    reference = cvar_from_sorted(_reference_rows(cache, ids, costs.device), sigma)
+    costs, kl = biased_costs(adapter, batch, ctx, sigma, config.k2, generator,
+                             config.latent_sampling)
+    reference = cvar_from_sorted(_reference_rows(cache, adapter.scene_ids(batch), costs.device),
+                                 sigma)
     error = costs.mean(-1) - reference
     risk_loss = asymmetric_risk_loss(error, config.asymmetry, config.rho_form).mean()
     alpha, beta = penalty_weights(config.schedule, epoch)
@@ -307,13 +258,6 @@ def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
     loss = alpha * risk_loss + beta * kl_mean
     metrics = {"loss": loss.detach(), "risk_loss": risk_loss.detach(), "kl": kl_mean.detach(),
                "risk_error": error.mean().detach()}
-    if config.tail_weight > 0:
-        if tail_cache is None:
-            raise ValueError("algorithm1_step: tail_weight > 0 needs the tail latents cache")
-        tail = tail_nll(mu_b, logvar_b, _reference_rows(tail_cache, ids, costs.device), sigma,
-                        config.k1).mean()
-        loss = loss + config.tail_weight * tail
-        metrics["tail_nll"] = tail.detach()
     return StepOutput(loss, metrics, alpha, beta)
 
 
@@ -331,29 +275,6 @@ def unbiased_sorted_costs(
 ) -> Tensor:
     """Cache of Algorithm 1: ``n_samples`` unbiased forecasts per scene, their sorted costs.
 
-    The (N, n_samples) float32 costs on the CPU, sorted ascending per scene, of
-    :func:`unbiased_sorted_costs_and_tail` (the arguments are the same, without the tail).
-    """
-    costs, _ = unbiased_sorted_costs_and_tail(adapter, batches, n_scenes, n_samples, generator,
-                                              sampling, 0, progress, desc, total)
-    return costs
-
-
-@torch.no_grad()
-def unbiased_sorted_costs_and_tail(
-    adapter: Algorithm1Adapter[B, C],
-    batches: Iterable[B],
-    n_scenes: int,
-    n_samples: int,
-    generator: torch.Generator | None,
-    sampling: LatentSampling = LatentSampling.IID,
-    tail_samples: int = 0,
-    progress: bool = True,
-    desc: str = "unbiased costs",
-    total: int | None = None,
-) -> tuple[Tensor, Tensor | None]:
-    """Cache of Algorithm 1: unbiased costs per scene, sorted, and the costliest latents.
-
     Args:
         adapter: the model family (frozen CVAE).
         batches: every scene once; row ``adapter.scene_ids(batch)`` of the result is filled.
@@ -361,46 +282,33 @@ def unbiased_sorted_costs_and_tail(
         n_samples: K1 (or the reference samples of an evaluation).
         generator: seeds the latents.
         sampling: i.i.d. or RQMC latents.
-        tail_samples: M, how many of each scene's costliest latents to keep (0: none; the
-            draws and costs do not depend on it).
         progress: show a progress bar.
         desc: its label.
         total: number of batches, for the progress bar.
 
     Returns:
-        (N, n_samples) float32 costs on the CPU, sorted ascending per scene, and (N, M, Z)
-        float16 latents on the CPU, costliest first (None when M is 0): the data of the
-        tail-likelihood term (:func:`tail_nll`).
+        (N, n_samples) float32 costs on the CPU, sorted ascending per scene.
 
     Raises:
         ValueError: when some scene of ``range(n_scenes)`` was in no batch.
     """
-    if not 0 <= tail_samples <= n_samples:
-        raise ValueError(f"tail_samples must lie in [0, {n_samples}], got {tail_samples}")
     out = torch.zeros((n_scenes, n_samples), dtype=torch.float32)
-    tail: Tensor | None = None
     filled = torch.zeros(n_scenes, dtype=torch.bool)
     for batch in tqdm(batches, desc=desc, disable=not progress, mininterval=2.0,
                       file=sys.stderr, leave=False, total=total):
         ctx = adapter.encode_context(batch)
         mu, logvar = adapter.prior(ctx)
-        z = draw_latents(mu, logvar, n_samples, generator, sampling)
-        costs = adapter.cost(batch, adapter.decode(ctx, z).float())
+        forecasts = adapter.decode(ctx, draw_latents(mu, logvar, n_samples, generator,
+                                                     sampling))
+        costs = adapter.cost(batch, forecasts.float())
         ids = adapter.scene_ids(batch).cpu()
-        ordered = torch.sort(costs, dim=-1)
-        out[ids] = ordered.values.float().cpu()
-        if tail_samples:
-            if tail is None:
-                tail = torch.zeros((n_scenes, tail_samples, z.shape[-1]), dtype=torch.float16)
-            top = ordered.indices.flip(-1)[:, :tail_samples]
-            picked = torch.gather(z, 1, top.unsqueeze(-1).expand(-1, -1, z.shape[-1]))
-            tail[ids] = picked.to(torch.float16).cpu()
+        out[ids] = torch.sort(costs, dim=-1).values.float().cpu()
         filled[ids] = True
     missing = (~filled).nonzero()
     if missing.numel():
         raise ValueError(f"unbiased_sorted_costs: {missing.numel()} of {n_scenes} scenes had "
                          f"no batch (first: {int(missing[0])})")
-    return out, tail
+    return out
 
 
 @torch.no_grad()
@@ -493,7 +401,6 @@ class Algorithm1Task(Generic[B, C]):
         train_costs: (N_train, K1) sorted unbiased costs.
         val_costs: (N_val, K1) sorted unbiased costs.
         val_seed: seeds the validation latents (the same noise every epoch).
-        train_tail: (N_train, M, Z) costliest unbiased latents (``config.tail_weight`` > 0).
     """
 
     def __init__(self, adapter: Algorithm1Adapter[B, C], config: Algorithm1Config,
@@ -501,7 +408,7 @@ class Algorithm1Task(Generic[B, C]):
                  make_optimizer: Callable[[], torch.optim.Optimizer],
                  train_batches: Callable[[int, torch.Generator], Iterator[B]],
                  num_batches: int, val_batches: Iterable[B], train_costs: Tensor,
-                 val_costs: Tensor, val_seed: int, train_tail: Tensor | None = None) -> None:
+                 val_costs: Tensor, val_seed: int) -> None:
         self.adapter = adapter
         self.config = config
         self.modules = modules
@@ -512,7 +419,6 @@ class Algorithm1Task(Generic[B, C]):
         self.train_costs = train_costs
         self.val_costs = val_costs
         self.val_seed = val_seed
-        self.train_tail = train_tail
 
     def make_optimizer(self) -> torch.optim.Optimizer:
         """Build the optimiser of the biased encoder."""
@@ -530,7 +436,7 @@ class Algorithm1Task(Generic[B, C]):
                    generator: torch.Generator) -> tuple[Tensor, dict[str, float]]:
         """:func:`algorithm1_step`; the metrics as floats (the trainer's contract)."""
         step = algorithm1_step(self.adapter, batch, self.train_costs, self.config, epoch,
-                               generator, self.train_tail)
+                               generator)
         metrics = {k: float(v) for k, v in step.metrics.items()}
         metrics["alpha"] = step.alpha
         return step.loss, metrics

@@ -229,10 +229,6 @@ class WomdBiaserTrainConfig:
         val_max_batches: validation batches per epoch (None: all).
         condition_on_ego_plan: the biased encoder also sees the ego's future (ground truth
             in training and evaluation: the plan), not only its past (paper: past only).
-        tail_weight: weight of the tail-likelihood term added to the paper's loss (0: the
-            paper's loss alone; `models.algorithm1.tail_nll`, docs/womd.md).
-        tail_samples: M, costliest unbiased latents cached per training scene for that
-            term (float16, N x M x latent_dim); it acts where sigma >= 1 - M / k1.
         latent_sampling: how the K1 and K2 latents are drawn in training: "rqmc"
             (randomised Sobol points, lower variance of r and r_hat) or "iid".
         selection: what picks ``best.pt``: "mean_abs_error" (per-scene |risk error(4)|
@@ -259,8 +255,6 @@ class WomdBiaserTrainConfig:
     val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.95)
     val_max_batches: int | None = None
     condition_on_ego_plan: bool = False
-    tail_weight: float = 0.0
-    tail_samples: int = 64
     latent_sampling: str = "rqmc"
     selection: str = "mean_abs_error"
     seed: int = 0
@@ -290,12 +284,6 @@ class WomdBiaserTrainConfig:
         if self.selection not in ("mean_abs_error", "max_abs_mean_error"):
             raise ValueError(f"biaser.selection must be 'mean_abs_error' or "
                              f"'max_abs_mean_error', got {self.selection!r}")
-        if not (isinstance(self.tail_weight, (int, float)) and self.tail_weight >= 0):
-            raise ValueError(f"biaser.tail_weight must be a number >= 0, got {self.tail_weight!r}")
-        if not (isinstance(self.tail_samples, int) and self.tail_samples >= 1) or (
-                self.tail_weight > 0 and self.tail_samples > self.k1):
-            raise ValueError(f"biaser.tail_samples must be an integer in [1, k1 = {self.k1}], "
-                             f"got {self.tail_samples!r}")
         if not isinstance(self.condition_on_ego_plan, bool):
             raise ValueError(f"biaser.condition_on_ego_plan must be true or false, "
                              f"got {self.condition_on_ego_plan!r}")

@@ -27,7 +27,6 @@ from models.algorithm1 import (
     load_or_build_cache,
     module_checksum,
     unbiased_sorted_costs,
-    unbiased_sorted_costs_and_tail,
 )
 from models.cost import TTCCostConfig
 from models.latent.gaussian import LatentSampling
@@ -76,7 +75,6 @@ def algorithm1_config(cfg: WomdBiaserTrainConfig) -> Algorithm1Config:
                                  cfg.alpha_plus_beta),
         latent_sampling=cfg.latent_sampling,  # type: ignore[arg-type]
         val_sigmas=tuple(cfg.val_sigmas), selection=cfg.selection,  # type: ignore[arg-type]
-        tail_weight=float(cfg.tail_weight), tail_samples=cfg.tail_samples,
     )
 
 
@@ -131,44 +129,32 @@ def _files_key(stream: ShardStream) -> list[list[Any]]:
 def cached_costs(adapter: WomdAdapter, train_cache: ShardStream, val: DeviceBatches,
                  cfg: WomdBiaserTrainConfig, cost: TTCCostConfig, checksum: float,
                  device: torch.device, path: Path | None, ctx: DistContext,
-                 progress: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+                 progress: bool) -> tuple[torch.Tensor, torch.Tensor]:
     """K1 sorted unbiased costs of the training and validation samples (built once, cached).
 
-    With ``biaser.tail_weight`` > 0 also the M costliest latents of every training sample
-    (the same draws: the costs do not change). Rank 0 builds (or reuses) the file; the other
-    ranks wait for it and read it.
-
-    Returns:
-        Training costs (N, K1), validation costs (N_val, K1), training tail latents
-        (N, M, Z) or None.
+    Rank 0 builds (or reuses) the file; the other ranks wait for it and read it.
     """
-    tail_samples = cfg.tail_samples if cfg.tail_weight > 0 else 0
     key = {"k1": cfg.k1, "seed": cfg.seed, "sampling": cfg.latent_sampling,
            "cost": cost.to_dict(), "cvae_checksum": checksum,
            "roles": train_cache.roles.value, "train": _files_key(train_cache),
            "val": _files_key(val.stream), "val_samples": val.num_samples()}
-    if tail_samples:  # a cache without the tail keeps its old key
-        key["tail_samples"] = tail_samples
     sampling = LatentSampling(cfg.latent_sampling)
 
     def build() -> dict[str, torch.Tensor]:
         generator = torch.Generator().manual_seed(cfg.seed + CACHE_SEED_OFFSET)
-        train, tail = unbiased_sorted_costs_and_tail(
-            adapter, DeviceBatches(train_cache, device), train_cache.num_samples, cfg.k1,
-            generator, sampling, tail_samples, progress=progress, desc="K1 costs (train)")
+        train = unbiased_sorted_costs(adapter, DeviceBatches(train_cache, device),
+                                      train_cache.num_samples, cfg.k1, generator, sampling,
+                                      progress=progress, desc="K1 costs (train)")
         val_costs = unbiased_sorted_costs(adapter, val, val.num_samples(), cfg.k1, generator,
                                           sampling, progress=progress, desc="K1 costs (val)")
-        tensors = {"train": train, "val": val_costs}
-        if tail is not None:
-            tensors["train_tail"] = tail
-        return tensors
+        return {"train": train, "val": val_costs}
 
     if ctx.is_main:
         tensors = load_or_build_cache(path, key, build)
     barrier(ctx)
     if not ctx.is_main:
         tensors = load_or_build_cache(path, key, build)
-    return tensors["train"], tensors["val"], tensors.get("train_tail")
+    return tensors["train"], tensors["val"]
 
 
 def train_womd_biaser(
@@ -220,9 +206,8 @@ def train_womd_biaser(
         count = sum(p.numel() for p in biaser.parameters())
         print(f"biased encoder parameters: {count:,}", file=sys.stderr, flush=True)
     adapter = WomdAdapter(cvae, wrap_ddp(biaser, ctx), cost, ctx.device)
-    train_costs, val_costs, train_tail = cached_costs(adapter, train_cache, val, cfg, cost,
-                                                      checksum, ctx.device, out / K1_CACHE_NAME,
-                                                      ctx, progress)
+    train_costs, val_costs = cached_costs(adapter, train_cache, val, cfg, cost, checksum,
+                                          ctx.device, out / K1_CACHE_NAME, ctx, progress)
     alg = algorithm1_config(cfg)
 
     def train_batches(epoch: int, gen: torch.Generator) -> Iterator[IndexedBatch]:
@@ -233,8 +218,7 @@ def train_womd_biaser(
         make_optimizer=lambda: torch.optim.AdamW(biaser.parameters(), lr=cfg.lr,
                                                  weight_decay=cfg.weight_decay),
         train_batches=train_batches, num_batches=train.steps_per_epoch(), val_batches=val,
-        train_costs=train_costs, val_costs=val_costs, val_seed=cfg.seed + VAL_SEED_OFFSET,
-        train_tail=train_tail)
+        train_costs=train_costs, val_costs=val_costs, val_seed=cfg.seed + VAL_SEED_OFFSET)
     metric = "val_" + BiaserSelection(cfg.selection).metric
     trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", RUN_FIELDS), progress, ctx)
     resolved = biaser_resolved_config(preset, cost, cvae_config, cvae_path, checksum, data,

@@ -19,9 +19,7 @@ from models.algorithm1 import (
     BiaserSelection,
     algorithm1_step,
     penalty_weights,
-    tail_nll,
     unbiased_sorted_costs,
-    unbiased_sorted_costs_and_tail,
     validate_risk,
 )
 from models.latent.gaussian import LatentSampling
@@ -85,59 +83,6 @@ def test_cache_rows_follow_the_scene_ids_and_are_sorted_draws() -> None:
     torch.testing.assert_close(cache[[3, 1]], second, rtol=0, atol=0)
     with pytest.raises(ValueError, match="1 of 5 scenes had no batch"):
         unbiased_sorted_costs(adapter, batches, 5, 5, None, progress=False)
-
-
-def test_tail_cache_keeps_the_costliest_latents_of_the_same_draws() -> None:
-    adapter = StubAdapter(torch.zeros(4))
-    batches = [torch.tensor([2, 0]), torch.tensor([3, 1])]
-    plain = unbiased_sorted_costs(adapter, batches, 4, 6, torch.Generator().manual_seed(3),
-                                  LatentSampling.IID, progress=False)
-    costs, tail = unbiased_sorted_costs_and_tail(adapter, batches, 4, 6,
-                                                 torch.Generator().manual_seed(3),
-                                                 LatentSampling.IID, 3, progress=False)
-    torch.testing.assert_close(costs, plain, rtol=0, atol=0)  # the tail changes no draw
-    assert tail is not None and tail.shape == (4, 3, 1) and tail.dtype == torch.float16
-    # the stub's cost is its latent: the tail is the three largest costs, largest first
-    torch.testing.assert_close(tail[..., 0].float(), plain.flip(-1)[:, :3].half().float())
-    assert unbiased_sorted_costs_and_tail(adapter, batches, 4, 6, None, progress=False)[1] is None
-
-
-def test_tail_nll_is_the_cvar_weighted_gaussian_nll_and_fits_the_tail_moments() -> None:
-    k1 = 8
-    tail_z = torch.tensor([[[4.0], [3.0], [1.0], [0.5]]])  # costliest first, M = 4 of K1 = 8
-    sigma = torch.tensor([0.7])  # CVaR tail: weights 1/2.4, 1/2.4, 0.4/2.4 on the top three
-    w = torch.tensor([1 / 2.4, 1 / 2.4, 0.4 / 2.4, 0.0])
-    mu, logvar = torch.tensor([[2.0]]), torch.tensor([[0.5]])
-    expected = (w * 0.5 * ((tail_z[0, :, 0] - 2.0) ** 2 / math.exp(0.5) + 0.5)).sum()
-    torch.testing.assert_close(tail_nll(mu, logvar, tail_z, sigma, k1)[0], expected)
-    # minimised by the weighted mean and variance of the tail
-    m = (w * tail_z[0, :, 0]).sum()
-    v = (w * (tail_z[0, :, 0] - m) ** 2).sum()
-    mu_p = nn.Parameter(m.reshape(1, 1).clone())
-    lv_p = nn.Parameter(v.log().reshape(1, 1).clone())
-    tail_nll(mu_p, lv_p, tail_z, sigma, k1).sum().backward()
-    assert mu_p.grad is not None and lv_p.grad is not None
-    assert float(mu_p.grad.abs()) < 1e-5 and float(lv_p.grad.abs()) < 1e-5
-    # sigma = 0.2: the tail (7 of 8 samples) is not in the 4 kept, so no term
-    assert float(tail_nll(mu, logvar, tail_z, torch.tensor([0.2]), k1)[0]) == 0.0
-
-
-def test_step_adds_the_weighted_tail_term_and_needs_its_cache() -> None:
-    mu = torch.tensor([0.5, 3.5, 1.0])
-    tail = CACHE.flip(-1)[:, :, None]  # the stub's latents are its costs
-    base = algorithm1_step(StubAdapter(mu), torch.arange(3), CACHE, _config(), 2,
-                           torch.Generator().manual_seed(7))
-    config = _config(tail_weight=0.5, tail_samples=4)
-    step = algorithm1_step(StubAdapter(mu), torch.arange(3), CACHE, config, 2,
-                           torch.Generator().manual_seed(7), tail)
-    sigma = torch.rand(3, generator=torch.Generator().manual_seed(7))
-    term = tail_nll(mu.unsqueeze(-1), torch.full((3, 1), LOGVAR_TINY), tail, sigma, 4).mean()
-    torch.testing.assert_close(step.metrics["tail_nll"], term)
-    torch.testing.assert_close(step.loss, base.loss + 0.5 * term)
-    with pytest.raises(ValueError, match="tail latents"):
-        algorithm1_step(StubAdapter(mu), torch.arange(3), CACHE, config, 2, None)
-    with pytest.raises(ValueError, match="tail_samples"):
-        _config(tail_weight=0.5, tail_samples=5)
 
 
 @pytest.mark.parametrize("epoch", [1, 2, 4])

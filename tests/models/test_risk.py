@@ -8,7 +8,7 @@ from statistics import NormalDist
 import pytest
 import torch
 
-from models.risk import RiskMeasure, compute_risk, cvar, cvar_tail_weights, entropic_risk
+from models.risk import RiskMeasure, compute_risk, cvar, entropic_risk
 
 COSTS_1234 = torch.tensor([3.0, 1.0, 4.0, 2.0], dtype=torch.float64)  # unsorted on purpose
 
@@ -141,26 +141,3 @@ def test_cvar_rejects_bad_sigma(bad_sigma: float) -> None:
 def test_rejects_bad_weights() -> None:
     with pytest.raises(ValueError, match="weights"):
         cvar(COSTS_1234, 0.5, torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=torch.float64))
-
-
-@pytest.mark.parametrize("n", [4, 7, 256])
-def test_cvar_tail_weights_reproduce_the_cvar_where_the_tail_fits(n: int) -> None:
-    g = torch.Generator().manual_seed(n)
-    costs = torch.rand(60, n, generator=g, dtype=torch.float64)
-    sigma = torch.cat([torch.rand(56, generator=g, dtype=torch.float64),
-                       torch.tensor([0.0, 0.5, 0.9995, 1.0], dtype=torch.float64)])
-    descending = costs.sort(-1, descending=True).values
-    for m in (n, max(1, n // 4)):
-        weights, fits = cvar_tail_weights(n, sigma, m)
-        assert weights.shape == (60, m)
-        assert (weights >= 0).all()
-        expected = cvar(costs, sigma)
-        torch.testing.assert_close((weights * descending[:, :m]).sum(-1)[fits], expected[fits])
-        torch.testing.assert_close(weights.sum(-1)[fits], torch.ones_like(sigma)[fits])
-        assert (weights[~fits] == 0).all()
-        if m == n:
-            assert fits.all()
-    weights, fits = cvar_tail_weights(n, torch.tensor([1.0]), 1)  # the maximum
-    assert bool(fits[0]) and weights.tolist() == [[1.0]]
-    with pytest.raises(ValueError, match="1 <= m <= n"):
-        cvar_tail_weights(n, sigma, n + 1)

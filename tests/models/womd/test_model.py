@@ -32,12 +32,6 @@ def test_preset_errors_name_the_field(tmp_path: Path) -> None:
     bad.write_text('{"name": "x", "model": {"width": 0}}')
     with pytest.raises(ValueError, match=r"bad.json.*model.width must be an integer >= 1, got 0"):
         load_preset(str(bad))
-    bad.write_text('{"name": "x", "biaser": {"k1": 8, "tail_weight": 1.0, "tail_samples": 9}}')
-    with pytest.raises(ValueError, match=r"bad.json.*biaser.tail_samples must be an integer in"):
-        load_preset(str(bad))
-    bad.write_text('{"name": "x", "biaser": {"tail_weight": -1}}')
-    with pytest.raises(ValueError, match=r"bad.json.*biaser.tail_weight must be a number >= 0"):
-        load_preset(str(bad))
     bad.write_text('{"name": "x", "family": "didactic"}')
     with pytest.raises(ValueError, match="a 'didactic' preset, not a 'womd' one"):
         load_preset(str(bad))

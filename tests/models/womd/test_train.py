@@ -218,21 +218,3 @@ def test_data_too_small_for_one_batch_is_refused_before_anything_is_written(
         assert (f"Invalid value for --data: 21 training samples make no full batch of "
                 f"{phase}.batch_size 64") in result.output
         assert "Traceback" not in result.output and not out.exists()
-
-
-def test_biaser_with_the_tail_term_caches_the_tail_and_logs_it(
-    trained_pair: tuple[Path, Path], tmp_path: Path, womd_shards: Path, tiny_preset: WomdPreset,
-) -> None:
-    biaser = dataclasses.replace(tiny_preset.biaser, tail_weight=0.5, tail_samples=4)
-    preset = dataclasses.replace(tiny_preset, biaser=biaser)
-    result = train_womd_biaser(preset, trained_pair[0], womd_shards, womd_shards,
-                               tmp_path / "tail", progress=False)
-    assert all(torch.isfinite(torch.tensor(r["train_tail_nll"])) for r in result.history)
-    cache = torch.load(tmp_path / "tail" / "k1_costs.pt", weights_only=False)
-    costs, tail = cache["tensors"]["train"], cache["tensors"]["train_tail"]
-    assert tail.shape == (costs.shape[0], 4, preset.model.latent_dim)
-    assert cache["key"]["tail_samples"] == 4
-    # the same draws as the cache without the tail: the costs are those of the plain run
-    plain = torch.load(trained_pair[1] / "k1_costs.pt", weights_only=False)
-    torch.testing.assert_close(costs, plain["tensors"]["train"], rtol=0, atol=0)
-    assert "tail_samples" not in plain["key"]
