@@ -17,11 +17,12 @@ from torch import Tensor
 
 from models.latent.gaussian import sample_diag_gaussian
 from models.training.checkpoint import BEST_NAME, CheckpointError, ConfigMismatchError, check_config
+from models.training.config_io import dataclass_from_dict
 from models.training.distributed import pick_device
 from models.womd.adapter import WomdAdapter, WomdContext
 from models.womd.biased_encoder import WomdBiasedEncoder
 from models.womd.checkpoints import load_womd_biaser, load_womd_cvae
-from models.womd.config import WomdPreset
+from models.womd.config import WomdBiaserTrainConfig, WomdPreset
 from models.womd.cvae import WomdCVAE
 from models.womd.presets import preset_from_dict
 from models.womd.scene_cost import womd_cost_config
@@ -97,6 +98,11 @@ class WomdForecaster:
                         1.0 + abs(float(biaser_config["cvae_checksum"]))):
                     raise CheckpointError(f"--biaser {biaser_dir}: trained on other CVAE "
                                           f"weights than those of --cvae {cvae_dir}")
+            try:  # its section is checked here, so that an error names the biaser's file
+                dataclass_from_dict(WomdBiaserTrainConfig, dict(biaser_config["biaser"]),
+                                    f"{path}: biaser")
+            except ValueError as exc:
+                raise CheckpointError(f"--biaser {biaser_dir}: {exc}") from exc
             config_dict["biaser"] = biaser_config["biaser"]
         return cls(cvae, preset_of(config_dict, Path(cvae_dir)), biaser, device)
 

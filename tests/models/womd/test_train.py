@@ -218,3 +218,19 @@ def test_data_too_small_for_one_batch_is_refused_before_anything_is_written(
         assert (f"Invalid value for --data: 21 training samples make no full batch of "
                 f"{phase}.batch_size 64") in result.output
         assert "Traceback" not in result.output and not out.exists()
+
+
+def test_a_biaser_of_another_code_version_is_named_as_the_biaser(
+    trained_pair: tuple[Path, Path], tmp_path: Path,
+) -> None:
+    import shutil
+
+    cvae, biaser = trained_pair
+    other = tmp_path / "biaser"
+    shutil.copytree(biaser, other)
+    payload = torch.load(other / "best.pt", weights_only=False)
+    payload["config"]["biaser"]["a_later_option"] = 1.0  # written by a newer version
+    torch.save(payload, other / "best.pt")
+    with pytest.raises(CheckpointError, match=rf"--biaser {other}: .*best.pt: biaser: "
+                                              r"unknown field\(s\) \['a_later_option'\]"):
+        WomdForecaster.load(cvae, other)
