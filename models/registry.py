@@ -107,7 +107,8 @@ class TrainBiaserRequest:
         epochs: override of the preset's biaser epochs.
         data: training data.
         val_data: validation data.
-        condition_on_ego_plan: condition the biased encoder on the ego's future plan.
+        condition_on_ego_plan: condition the biased encoder on the ego's future plan (True),
+            or not (False); None keeps the preset's choice.
         progress: progress bars.
     """
 
@@ -117,7 +118,7 @@ class TrainBiaserRequest:
     epochs: int | None = None
     data: Path | None = None
     val_data: Path | None = None
-    condition_on_ego_plan: bool = False
+    condition_on_ego_plan: bool | None = None
     progress: bool = True
 
 

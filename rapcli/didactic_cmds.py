@@ -124,8 +124,9 @@ def train_biaser_cmd(
     epochs: Annotated[int | None, typer.Option(help="Override the biaser epochs.")] = None,
     data: DataOpt = None,
     val_data: ValDataOpt = None,
-    condition_on_ego_plan: Annotated[bool, typer.Option(
-        help="Condition the biased encoder on the ego's future plan (WOMD).")] = False,
+    condition_on_ego_plan: Annotated[bool | None, typer.Option(
+        help="Condition the biased encoder on the ego's future plan, or not (WOMD; default: "
+             "the preset's biaser.condition_on_ego_plan).", show_default=False)] = None,
     progress: ProgressOpt = True,
 ) -> None:
     """Train the risk-biased encoder by Algorithm 1 on a frozen CVAE (phase 2)."""

@@ -81,7 +81,7 @@ class WomdFamily:
         val = _require(request.val_data, "--val-data") if request.val_data is not None else data
         resolved = with_options(preset, "biaser", {
             "epochs": (request.epochs, "--epochs"),
-            "condition_on_ego_plan": (True if request.condition_on_ego_plan else None,
+            "condition_on_ego_plan": (request.condition_on_ego_plan,
                                       "--condition-on-ego-plan")})
         try:
             result = train_womd_biaser(resolved, request.cvae, data, val, request.out,
