@@ -66,6 +66,7 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
         if n >= max_scenes:
             break
     rows: dict[str, list[Tensor]] = {}
+    contexts = []  # kept for the second pass, which needs the used dimensions first
 
     def add(key: str, value: Tensor) -> None:
         rows.setdefault(key, []).append(value.double())
@@ -74,6 +75,7 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
         tb = batch.to(f.device)
         with torch.no_grad():
             ctx = f.encode(tb)
+            contexts.append((tb, ctx))
             mu_p, lv_p = ctx.prior_mu, ctx.prior_logvar
             std_p = (0.5 * lv_p).exp()
             mu_q, _ = f.cvae.posterior(ctx.encoding, tb)  # type: ignore[attr-defined]
@@ -90,9 +92,9 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
         add("shift_b", (mu_b - mu_p) / std_p)
         add("shift_o", (mu_o - mu_p) / std_p)
         add("reference", cvar(costs, sigma))
-        # the four mean costs need the used dimensions: computed after the first pass
-        add("_mu_b", mu_b), add("_lv_b", lv_b), add("_mu_o", mu_o), add("_lv_o", lv_o)
-        add("_mu_p", mu_p), add("_lv_p", lv_p)
+        for key, value in (("_mu_b", mu_b), ("_lv_b", lv_b), ("_mu_o", mu_o), ("_lv_o", lv_o),
+                           ("_mu_p", mu_p), ("_lv_p", lv_p)):
+            add(key, value)
     table = {k: torch.cat(v) for k, v in rows.items()}
     used = (table["offset_q"].mean(0) > USED_OFFSET).nonzero().flatten()
     unused = (table["offset_q"].mean(0) <= USED_OFFSET).nonzero().flatten()
@@ -115,15 +117,13 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
         "reference", "biased", "oracle", "biased, unused dims at the prior",
         "biased, used dims from the oracle")}
     start = 0
-    for batch in batches:
-        tb = batch.to(f.device)
-        sl = slice(start, start + len(batch))
-        start += len(batch)
+    for tb, ctx in contexts:
+        sl = slice(start, start + len(tb.scenario_id))
+        start += len(tb.scenario_id)
         mu_b, lv_b = table["_mu_b"][sl].float(), table["_lv_b"][sl].float()
         mu_o, lv_o = table["_mu_o"][sl].float(), table["_lv_o"][sl].float()
         mu_p, lv_p = table["_mu_p"][sl].float(), table["_lv_p"][sl].float()
         with torch.no_grad():
-            ctx = f.encode(tb)
             cases = {"biased": (mu_b, lv_b), "oracle": (mu_o, lv_o),
                      "biased, unused dims at the prior": _swap(mu_p, lv_p, mu_b, lv_b, used),
                      "biased, used dims from the oracle": _swap(mu_b, lv_b, mu_o, lv_o, used)}
