@@ -82,7 +82,8 @@ def is_main_process() -> bool:
     return os.environ.get("RANK", "0") == "0"
 
 
-EVAL_KEPT = "an evaluation writes its files only at the end, each whole; rerun it to get them"
+EVAL_KEPT = ("an evaluation writes its files only at the end, each whole, so nothing in OUT is "
+             "from this run (what is there is an earlier run's); rerun it to get them")
 
 
 def exit_interrupted(kept: str) -> NoReturn:
