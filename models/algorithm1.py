@@ -372,10 +372,21 @@ def load_or_build_cache(path: Path | None, key: dict[str, Any],
     checksum of the frozen CVAE and of the data), so that a resumed run does not redo the
     most expensive step and never reuses a stale cache. Written atomically.
     """
+    from models.training.checkpoint import (
+        CheckpointError,
+        UnsafeCheckpointError,
+        load_tensor_file,
+    )
     from rapio.atomic import atomic_path
 
     if path is not None and path.is_file():
-        payload = torch.load(path, weights_only=False)
+        try:
+            payload = load_tensor_file(path, "cost cache")
+        except UnsafeCheckpointError:
+            raise  # never overwrite a planted file silently: the user should look at it
+        except CheckpointError as exc:
+            print(f"{exc}; rebuilding it", file=sys.stderr, flush=True)
+            payload = None
         if isinstance(payload, dict) and payload.get("key") == key and "tensors" in payload:
             print(f"reusing cached costs from {path}", file=sys.stderr, flush=True)
             return dict(payload["tensors"])

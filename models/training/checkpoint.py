@@ -1,7 +1,15 @@
-"""Checkpoint files: atomic save, load with a clear error, and resolved-config comparison."""
+"""Checkpoint files: atomic save, load with a clear error, and resolved-config comparison.
+
+Checkpoints are read with ``torch.load(..., weights_only=True)``: the unpickler accepts only
+tensors, plain containers and numbers, so a file that would call a function when unpickled
+(a shared ``best.pt`` planted with ``os.system``, say) is refused before anything in it runs.
+"""
 
 from __future__ import annotations
 
+import pickle
+import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +26,10 @@ CONFIG_NAME = "config.json"
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be used: missing, unreadable, or of another format."""
+
+
+class UnsafeCheckpointError(CheckpointError):
+    """A file holding objects other than tensors and plain data: refused unloaded."""
 
 
 class ConfigMismatchError(CheckpointError):
@@ -52,13 +64,35 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     """
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise CheckpointError(f"{path}: unreadable checkpoint ({exc})") from exc
+    payload = load_tensor_file(path, "checkpoint")
     if not isinstance(payload, dict) or payload.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError(f"{path}: not a {CHECKPOINT_FORMAT} checkpoint")
     return payload
+
+
+def load_tensor_file(path: Path, what: str = "checkpoint") -> Any:
+    """Load a file written by ``torch.save`` holding only tensors and plain data.
+
+    Nothing in the file is run: ``weights_only=True`` refuses any other object.
+
+    Raises:
+        UnsafeCheckpointError: the file holds other objects (it could run code if loaded).
+        CheckpointError: naming the file when it is not a torch file, truncated or garbled.
+    """
+    if not zipfile.is_zipfile(path):
+        raise CheckpointError(f"{path}: not a {what} written by rap (not a torch zip file; "
+                              "empty, truncated or of another kind)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the unpickler's notes on pickle protocols
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise UnsafeCheckpointError(
+            f"{path}: refused: this {what} holds objects other than tensors and plain data, "
+            "which could run code when loaded; nothing in it was run") from exc
+    except Exception as exc:  # noqa: BLE001 - any other read failure is a bad file
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{path}: unreadable {what} ({first})") from exc
 
 
 def _drop(config: dict[str, Any], dotted: str) -> None:
