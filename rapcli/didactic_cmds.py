@@ -77,6 +77,7 @@ def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
     """
     from models.registry import OptionError
     from models.training.checkpoint import CheckpointError
+    from preprocess.shards.reader import CorruptShardError
 
     try:
         return call()
@@ -84,7 +85,7 @@ def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
         exit_interrupted(kept() if kept is not None else "nothing was written")
     except OptionError as exc:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
-    except CheckpointError as exc:
+    except (CheckpointError, CorruptShardError) as exc:
         _fail(exc)
 
 

@@ -141,11 +141,16 @@ class WomdViewer:
         """
         path = self.sources.shard(shard)
         if shard not in self._index:
-            import pyarrow.parquet as pq
+            import pyarrow as pa
 
+            from preprocess.shards.reader import open_shard, read_row_group
             from preprocess.shards.schema import column_to_numpy
 
-            table = pq.read_table(path, columns=["scenario_id", "agent_types", "agent_valid"])
+            columns = ["scenario_id", "agent_types", "agent_valid"]
+            file = open_shard(path)  # page CRCs checked, a corrupt shard named
+            groups = [read_row_group(file, path, g, columns) for g in range(file.num_row_groups)]
+            table = pa.concat_tables(groups) if groups else \
+                file.schema_arrow.empty_table().select(columns)
             types = column_to_numpy(table.column("agent_types"))
             valid = column_to_numpy(table.column("agent_valid")).astype(bool)
             ids = table.column("scenario_id").to_pylist()

@@ -124,8 +124,7 @@ def load_scene(source: str | Path | Sequence[str | Path], index: int) -> SampleB
     Raises:
         DataSourceError: no shards, or ``index`` out of range (message gives the count).
     """
-    import pyarrow.parquet as pq
-
+    from preprocess.shards.reader import open_shard, read_row_group
     from preprocess.shards.schema import check_schema_version, read_shard_metadata
 
     paths = check_data_source(source)
@@ -134,11 +133,16 @@ def load_scene(source: str | Path | Sequence[str | Path], index: int) -> SampleB
     offset = 0
     for path in paths:
         check_schema_version(read_shard_metadata(path))
-        file = pq.ParquetFile(path)
+        file = open_shard(path)  # page CRCs checked: a corrupt shard is named, not read
         rows = file.metadata.num_rows
         if index < offset + rows:
-            table = file.read().slice(index - offset, 1)
-            return batch_from_table(table)
+            start = offset
+            for group in range(file.num_row_groups):
+                group_rows = file.metadata.row_group(group).num_rows
+                if index < start + group_rows:
+                    table = read_row_group(file, path, group).slice(index - start, 1)
+                    return batch_from_table(table)
+                start += group_rows
         offset += rows
     raise DataSourceError(f"--index: {index} is out of range, the shards hold {offset} samples")
 

@@ -38,6 +38,7 @@ from preprocess.data.loader import (
     concat_batches,
     shard_paths,
 )
+from preprocess.shards.reader import open_shard, read_row_group
 from preprocess.shards.schema import check_schema_version, read_shard_metadata
 
 
@@ -250,8 +251,8 @@ class ShardStream(torch.utils.data.IterableDataset):
         files: dict[Path, pq.ParquetFile] = {}
         for unit in self.reader_units(reader):
             if unit.path not in files:
-                files[unit.path] = pq.ParquetFile(unit.path)
-            table = files[unit.path].read_row_group(unit.row_group)
+                files[unit.path] = open_shard(unit.path)  # page CRCs checked
+            table = read_row_group(files[unit.path], unit.path, unit.row_group)
             chunk = batch_from_table(table.slice(unit.start, unit.num_rows))
             buffer.extend((take_rows(chunk, np.array([i])), unit.first_index + i)
                           for i in range(len(chunk)))

@@ -17,7 +17,18 @@ from preprocess.shards.schema import ShardMetadata, check_schema_version, read_s
 
 
 class CorruptShardError(ValueError):
-    """A shard whose bytes cannot be read back (bad page CRC, truncated, garbled)."""
+    """A shard whose bytes cannot be read back (bad page CRC, truncated, garbled).
+
+    Raised in a DataLoader worker, the error comes back to the main process rebuilt from
+    the worker's whole traceback text; the constructor keeps only the original message, so
+    that the error stays one line naming the shard wherever it was read.
+    """
+
+    def __init__(self, message: str) -> None:
+        if message.startswith(f"Caught {type(self).__name__}"):
+            last = [line for line in message.splitlines() if line.strip()][-1]
+            message = last.split(f"{type(self).__name__}: ", 1)[-1]
+        super().__init__(message)
 
 
 class MixedConfigError(ValueError):
@@ -40,21 +51,44 @@ def open_shard(path: str | Path) -> pq.ParquetFile:
         raise CorruptShardError(f"{path}: corrupt shard, footer unreadable ({exc})") from exc
 
 
+def _corrupt(path: Path, group: int, exc: BaseException) -> CorruptShardError:
+    return CorruptShardError(f"{path}: corrupt shard, row group {group} unreadable ({exc})")
+
+
+def read_row_group(
+    pf: pq.ParquetFile, path: str | Path, group: int, columns: Sequence[str] | None = None
+) -> pa.Table:
+    """Row group ``group`` of a shard opened by :func:`open_shard` (page CRCs checked).
+
+    Raises:
+        CorruptShardError: naming the file and the row group.
+    """
+    try:
+        return pf.read_row_group(group, columns=list(columns) if columns else None)
+    except (OSError, pa.ArrowException) as exc:
+        raise _corrupt(Path(path), group, exc) from exc
+
+
 def iter_shard_batches(
     path: str | Path, batch_size: int, columns: Sequence[str] | None = None
 ) -> Iterator[pa.RecordBatch]:
-    """Record batches of one shard; any read error becomes a `CorruptShardError` naming it."""
+    """Record batches of one shard (page CRCs checked).
+
+    A read error becomes a `CorruptShardError` naming the file and the row group.
+    """
     path = Path(path)
     pf = open_shard(path)
-    it = pf.iter_batches(batch_size=batch_size, columns=list(columns) if columns else None)
-    while True:
-        try:
-            batch = next(it)
-        except StopIteration:
-            return
-        except (OSError, pa.ArrowException) as exc:
-            raise CorruptShardError(f"{path}: corrupt shard, data unreadable ({exc})") from exc
-        yield batch
+    for group in range(pf.num_row_groups):
+        it = pf.iter_batches(batch_size=batch_size, row_groups=[group],
+                             columns=list(columns) if columns else None)
+        while True:
+            try:
+                batch = next(it)
+            except StopIteration:
+                break
+            except (OSError, pa.ArrowException) as exc:
+                raise _corrupt(path, group, exc) from exc
+            yield batch
 
 
 def check_shard_set(paths: Sequence[Path]) -> list[ShardMetadata]:
