@@ -6,6 +6,7 @@ the commands so that `rap --help` stays fast.
 
 from __future__ import annotations
 
+import errno
 import re
 from pathlib import Path
 from typing import Annotated
@@ -13,7 +14,8 @@ from typing import Annotated
 import typer
 
 from preprocess.womd.scenario import SourceFormat  # stdlib + numpy only: cheap at start-up
-from rapcli.apps import app
+from rapcli.apps import app, exit_interrupted
+from rapcli.validate import out_dir
 
 synth_app = typer.Typer(
     help="Synthetic interactive traffic in WOMD format, with known future distributions.",
@@ -25,6 +27,8 @@ app.add_typer(synth_app, name="synth")
 def _fail(exc: Exception) -> None:
     # Config checks name their field (SynthConfig.scenes); on the command line that is --scenes.
     text = re.sub(r"SynthConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), str(exc))
+    if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+        text = f"disk full: {text}; nothing of this run was kept"
     typer.echo(f"error: {text}", err=True)
     raise typer.Exit(2) from None
 
@@ -38,7 +42,7 @@ def _fail(exc: Exception) -> None:
     "--workers split writes the same scenes.",
 )
 def generate_cmd(
-    out: Annotated[Path, typer.Option("--out", help="Output directory.")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory.", callback=out_dir)],
     scenes: Annotated[int, typer.Option("--scenes", help="Number of scenes N.")],
     seed: Annotated[int, typer.Option("--seed", help="Dataset seed.")] = 0,
     start: Annotated[
@@ -60,6 +64,9 @@ def generate_cmd(
     ] = 0,
     prefix: Annotated[str, typer.Option("--prefix", help="File name prefix.")] = "synth",
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+    overwrite: Annotated[bool, typer.Option(
+        help="Replace a set already in OUT whole (its files the new set lacks are removed "
+             "too); without it such a folder is refused.")] = False,
 ) -> None:
     """Run `synth.generate.run_generate`."""
     from synth.families import FAMILIES
@@ -77,8 +84,12 @@ def generate_cmd(
             resample=resample,
             prefix=prefix,
         )
-        summary = run_generate(config, out, workers=workers, show_progress=progress)
-    except ValueError as exc:
+        summary = run_generate(config, out, workers=workers, show_progress=progress,
+                               overwrite=overwrite)
+    except KeyboardInterrupt:
+        exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
+                         f"first); what {out} held before is unchanged")
+    except (ValueError, OSError) as exc:
         _fail(exc)
         return
     typer.echo(
@@ -96,7 +107,8 @@ def generate_cmd(
 def stats_cmd(
     directory: Annotated[Path, typer.Argument(help="A `rap synth generate` output directory.")],
     out: Annotated[
-        Path | None, typer.Option("--out", help="Where to write (default DIR/stats).")
+        Path | None, typer.Option("--out", help="Where to write (default DIR/stats).",
+                                  callback=out_dir)
     ] = None,
 ) -> None:
     """Run `synth.stats.run_stats`."""
@@ -118,7 +130,7 @@ def stats_cmd(
 )
 def benchmark_cmd(
     name: Annotated[str, typer.Argument(help="Benchmark name (synth-v1).")],
-    out: Annotated[Path, typer.Option("--out", help="Output directory.")],
+    out: Annotated[Path, typer.Option("--out", help="Output directory.", callback=out_dir)],
     workers: Annotated[int, typer.Option("--workers", help="Worker processes.")] = 2,
     scale: Annotated[
         float, typer.Option("--scale", help="Fraction of the scenes (a quick trial run).")

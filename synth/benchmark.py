@@ -202,7 +202,7 @@ def run_benchmark(
         raw, shards = out / split.name, out / "shards" / split.name
         probe = generation_probe(config)
         w0, c0 = time.perf_counter(), _cpu_s()
-        gen = run_generate(config, raw, workers=workers)
+        gen = run_generate(config, raw, workers=workers, overwrite=True)  # the named set, again
         w1, c1 = time.perf_counter(), _cpu_s()
         pre = run_preprocess([raw], shards, workers=workers)
         w2, c2 = time.perf_counter(), _cpu_s()

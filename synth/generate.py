@@ -8,12 +8,18 @@ Output directory:
 - `futures.parquet` (with `--resample K`): K re-simulated futures per scene (FUTURES.md
   layout, docs/synth.md).
 - `synth_config.json`: the resolved config, beside the outputs.
-Every file is written under a temporary name and renamed when complete (rapio.atomic).
+A run writes its whole set into a hidden staging folder inside the output directory and moves
+it in only once every file is complete, `synth_config.json` last: an interrupted or failed
+run leaves nothing of itself, and a folder holding an earlier set is refused, or, with
+`overwrite`, has that set's files removed (those the new set does not have too) before the
+new one moves in. Files of the folder that belong to no set are left alone.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
+import tempfile
 import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
@@ -31,6 +37,20 @@ CHUNK_SCENES: Final[int] = 32
 CONFIG_NAME: Final[str] = "synth_config.json"
 SCENES_NAME: Final[str] = "scenes.parquet"
 FUTURES_NAME: Final[str] = "futures.parquet"
+RECORD_GLOB: Final[str] = "*.tfrecord-[0-9][0-9][0-9][0-9][0-9]-of-[0-9][0-9][0-9][0-9][0-9]"
+"""Record files of a set, whatever their prefix."""
+STATS_FILES: Final[tuple[str, ...]] = ("stats/synth-stats.png", "stats/synth-stats.json")
+"""What `rap synth stats` writes by default inside a set: stale once the set is replaced."""
+
+
+class ExistingSetError(ValueError):
+    """The output folder already holds a generated set (and overwriting was not asked)."""
+
+
+def set_files(out_dir: Path) -> list[Path]:
+    """Files of a generated set in ``out_dir`` (config, labels, futures, records, stats)."""
+    named = [out_dir / n for n in (CONFIG_NAME, SCENES_NAME, FUTURES_NAME, *STATS_FILES)]
+    return [p for p in named if p.is_file()] + sorted(out_dir.glob(RECORD_GLOB))
 
 
 @dataclass(frozen=True)
@@ -160,9 +180,10 @@ def _tasks(config: SynthConfig) -> Iterator[tuple[int, tuple[SynthConfig, list[i
 
 
 def run_generate(
-    config: SynthConfig, out_dir: str | Path, workers: int = 1, show_progress: bool = True
+    config: SynthConfig, out_dir: str | Path, workers: int = 1, show_progress: bool = True,
+    overwrite: bool = False,
 ) -> GenerateSummary:
-    """Generate `config.scenes` scenes into `out_dir`.
+    """Generate `config.scenes` scenes into `out_dir`, as one set.
 
     Args:
         config: what to generate.
@@ -170,16 +191,45 @@ def run_generate(
         workers: processes (chunks of scenes run in parallel; the parent writes the files in
             order, so the output does not depend on `workers`).
         show_progress: progress bar on stderr.
+        overwrite: replace a set already in `out_dir` whole (its files the new set does not
+            have are removed too); without it such a folder is refused.
 
     Raises:
-        ValueError: workers < 1.
+        ValueError: workers < 1, or `out_dir` is a regular file.
+        ExistingSetError: `out_dir` holds a set and `overwrite` is False (nothing written).
     """
-    from preprocess.womd.tfrecord import encode_record
-
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out}: a regular file, not a folder")
+    existing = set_files(out) if out.is_dir() else []
+    if existing and not overwrite:
+        names = ", ".join(p.name for p in existing[:3]) + (", ..." if len(existing) > 3 else "")
+        raise ExistingSetError(
+            f"--out {out}: already holds a generated set ({len(existing)} files: {names}); "
+            "give another --out, or --overwrite to replace that set whole")
     out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".synth-staging-", dir=out))
+    try:
+        summary = _generate_into(config, staging, workers, show_progress)
+        for path in set_files(out):  # the earlier set, config first (the completeness mark)
+            path.unlink()
+        moved = [p for p in sorted(staging.iterdir()) if p.name != CONFIG_NAME]
+        for path in [*moved, staging / CONFIG_NAME]:
+            path.replace(out / path.name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    summary.out_dir = out
+    summary.files = [out / p.name for p in summary.files]
+    return summary
+
+
+def _generate_into(config: SynthConfig, out: Path, workers: int,
+                   show_progress: bool) -> GenerateSummary:
+    """Write the whole set into the (empty) folder ``out``."""
+    from preprocess.womd.tfrecord import encode_record
+
     start = time.perf_counter()
     labels: list[dict[str, Any]] = []
     futures: list[dict[str, Any]] = []
