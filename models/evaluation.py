@@ -78,19 +78,33 @@ def compute_risk_error(biased_costs: Tensor, reference_risk: Tensor) -> Tensor:
 
 @dataclass(frozen=True)
 class MeanStderr:
-    """A mean and its standard error (sample std / sqrt(n))."""
+    """A mean and its standard error (sample std / sqrt(n)).
+
+    With fewer than two values the standard error is undefined: ``stderr`` is NaN, so any
+    interval built from it is NaN too and never counts as apart from another (one agent's
+    error says nothing about the spread).
+    """
 
     mean: float
     stderr: float
     n: int
 
+    @property
+    def has_stderr(self) -> bool:
+        """Whether the standard error is defined (n >= 2)."""
+        return self.n >= 2 and not math.isnan(self.stderr)
+
     def format(self, digits: int = 2) -> str:
-        """Like the paper: ``0.45 +- 0.00``."""
+        """Like the paper: ``0.45 +- 0.00``; ``0.45 (n=1, no stderr)`` below two values."""
+        if not self.has_stderr:
+            return f"{self.mean:.{digits}f} (n={self.n}, no stderr)"
         return f"{self.mean:.{digits}f} +- {self.stderr:.{digits}f}"
 
 
 def mean_and_stderr(values: Tensor) -> MeanStderr:
     """Mean and standard error of per-scene values (B,), ignoring NaN entries.
+
+    The standard error needs two values at least; with one it is NaN (see `MeanStderr`).
 
     Raises:
         ValueError: when no finite value is left.
@@ -100,5 +114,5 @@ def mean_and_stderr(values: Tensor) -> MeanStderr:
     n = int(flat.numel())
     if n == 0:
         raise ValueError("mean_and_stderr: no values")
-    std = float(flat.std(unbiased=True)) if n > 1 else 0.0
+    std = float(flat.std(unbiased=True)) if n > 1 else math.nan
     return MeanStderr(float(flat.mean()), std / math.sqrt(n), n)

@@ -12,6 +12,7 @@ The file itself is read and checked by `synth.futures.read_futures`, the format'
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,7 +23,8 @@ from preprocess.womd.scenario import WOMD_NUM_FUTURE_STEPS
 from synth.futures import FutureSet, FuturesFileError
 from synth.futures import read_futures as read_future_sets
 
-__all__ = ["FuturesFileError", "FutureSet", "FuturesIndex", "join_truth", "read_futures"]
+__all__ = ["FuturesFileError", "FutureSet", "FuturesIndex", "check_futures_match", "join_truth",
+           "read_futures"]
 
 @dataclass
 class FuturesIndex:
@@ -46,6 +48,34 @@ def read_futures(path: str | Path) -> FuturesIndex:
     sets = read_future_sets(path)
     k = next(iter(sets.values())).futures_xy_m.shape[0]
     return FuturesIndex(path=Path(path), num_resamples=int(k), sets=sets)
+
+
+def check_futures_match(index: FuturesIndex, shards: Sequence[Path]) -> int:
+    """Count the agents of ``shards`` (scenario id, track id of row 0) that have futures.
+
+    Read before an evaluation, so that a futures file of another set stops it at once
+    instead of giving an empty truth table.
+
+    Raises:
+        FuturesFileError: naming the file when none of the shards' agents has a row in it.
+    """
+    from preprocess.shards.reader import iter_shard_batches
+    from preprocess.shards.schema import column_to_numpy
+
+    agents = matched = 0
+    for path in shards:
+        for batch in iter_shard_batches(path, 4096, ["scenario_id", "agent_track_ids"]):
+            ids = batch.column("scenario_id").to_pylist()
+            tracks = column_to_numpy(batch.column("agent_track_ids"))[:, PREDICTED_ROW]
+            agents += len(ids)
+            matched += sum((sid, int(t)) in index.sets for sid, t in zip(ids, tracks,
+                                                                          strict=True))
+    if matched == 0:
+        raise FuturesFileError(
+            f"{index.path}: none of its {len(index.sets)} future sets belongs to one of the "
+            f"{agents} agents of the data (scenario id and predicted agent's track id); "
+            "give the futures.parquet of the set these shards were made from")
+    return matched
 
 
 def world_to_batch_frame(batch: SampleBatch, points_xy_m: np.ndarray) -> np.ndarray:

@@ -495,13 +495,15 @@ def run_table2(
     import pyarrow.parquet as pq
 
     from models.womd.forecast_api import check_data_source, load_forecaster
-    from models.womd.futures_truth import read_futures
+    from models.womd.futures_truth import check_futures_match, read_futures
     from preprocess.data.loader import RoleAssignment, iter_batches
 
     shards = check_data_source(data)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out: {out_dir} exists and is not a folder")
     futures = read_futures(futures_path) if futures_path is not None else None
+    if futures is not None:
+        check_futures_match(futures, shards)  # a file of another set: an error, not no truth
     if forecaster is None:
         forecaster = load_forecaster(cvae_dir, biaser_dir, device=device)
     batches = iter_batches(shards, batch_size=config.batch_size, roles=RoleAssignment.STORED)

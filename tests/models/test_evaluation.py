@@ -84,3 +84,15 @@ def test_mean_and_stderr_hand_computed() -> None:
     assert stats.format() == "2.50 +- 0.65"
     with pytest.raises(ValueError):
         mean_and_stderr(torch.tensor([float("nan")]))
+
+
+def test_one_value_has_no_standard_error_and_its_interval_is_never_apart() -> None:
+    from models.womd.metrics import intervals_apart, normal_interval
+
+    one, other = mean_and_stderr(torch.tensor([0.5])), mean_and_stderr(torch.tensor([0.504]))
+    assert one.n == 1 and math.isnan(one.stderr) and not one.has_stderr
+    assert one.format() == "0.50 (n=1, no stderr)"
+    assert not intervals_apart(normal_interval(one), normal_interval(other))
+    two = mean_and_stderr(torch.tensor([0.5, 0.7]))
+    assert two.has_stderr and two.stderr == pytest.approx(0.1)  # std 0.1414 / sqrt(2)
+    assert two.format() == "0.60 +- 0.10"
