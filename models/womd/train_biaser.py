@@ -220,7 +220,8 @@ def train_womd_biaser(
         train_batches=train_batches, num_batches=train.steps_per_epoch(), val_batches=val,
         train_costs=train_costs, val_costs=val_costs, val_seed=cfg.seed + VAL_SEED_OFFSET)
     metric = "val_" + BiaserSelection(cfg.selection).metric
-    trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", RUN_FIELDS), progress, ctx)
+    trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", f"{RUN_FIELDS}.world_size"),
+                                 progress, ctx)
     resolved = biaser_resolved_config(preset, cost, cvae_config, cvae_path, checksum, data,
                                       val_data, ctx.world_size)
     quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs

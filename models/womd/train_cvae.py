@@ -63,7 +63,7 @@ def autocast_context(device: torch.device) -> contextlib.AbstractContextManager[
 
 def _paths(data: DataArg) -> list[str]:
     items = [data] if isinstance(data, (str, Path)) else list(data)
-    return [str(Path(p)) for p in items]
+    return [str(Path(p).resolve()) for p in items]  # compared on --resume: other data refused
 
 
 def cvae_resolved_config(preset: WomdPreset, cost: TTCCostConfig, train_data: DataArg,
@@ -317,7 +317,7 @@ def train_womd_cvae(
     if ctx.is_main:
         print(f"CVAE {format_part_sizes(task.cvae.part_sizes())}", file=sys.stderr, flush=True)
     trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_min_fde_{cfg.val_samples}",
-                                 ("cvae.epochs", RUN_FIELDS), progress, ctx)
+                                 ("cvae.epochs", f"{RUN_FIELDS}.world_size"), progress, ctx)
     resolved = cvae_resolved_config(preset, cost, data, val_data, ctx.world_size)
     quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs
     return Trainer(trainer_cfg, task, resolved, generator, log=quiet).fit(resume=resume)
