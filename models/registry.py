@@ -137,6 +137,8 @@ class EvalRequest:
         futures: re-simulated true futures (``rap synth``), for the columns against truth.
         plot: also draw the evaluation figures.
         progress: progress bars.
+        batch_size: scenes per forward pass (None: the family's default).
+        seed: seed of the latent samples (None: the family's default).
     """
 
     cvae: Path
@@ -149,6 +151,8 @@ class EvalRequest:
     futures: Path | None = None
     plot: bool = False
     progress: bool = True
+    batch_size: int | None = None
+    seed: int | None = None
 
 
 @dataclass(frozen=True)
@@ -177,12 +181,16 @@ class EvalSummary:
         columns: column titles.
         rows: formatted cells, one list per row.
         paths: files written.
+        notes: lines printed under the table (counts, comparisons).
+        more_tables: further (title, columns, rows) tables printed after the first.
     """
 
     title: str
     columns: list[str]
     rows: list[list[str]]
     paths: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    more_tables: list[tuple[str, list[str], list[list[str]]]] = field(default_factory=list)
 
 
 class ModelFamily(Protocol):

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from rapcli.apps import EVAL_KEPT, app, exit_interrupted, plot_app, train_app
+from rapcli.validate import out_dir, positive
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
@@ -154,6 +155,11 @@ def _print_table(title: str, columns: list[str], rows: list[list[str]]) -> None:
 
 
 _EVAL_PRESET = "didactic"
+_WOMD_FAMILY = "womd"
+MAX_REFERENCE_SAMPLES = 16384
+"""Largest --reference-samples (the paper uses 4096 for Table 3, 256 for Table 2)."""
+MAX_SAMPLES_PER_PASS = 262144
+"""Largest --batch-size x --reference-samples of one WOMD forward pass (32 x 8192)."""
 
 
 @app.command("eval")
@@ -161,50 +167,71 @@ def eval_cmd(
     cvae: CvaeOpt,
     biaser: BiaserOpt,
     out: Annotated[Path, typer.Option(help="Output folder (table CSV/JSON/Markdown, "
-                                           "config.json).")],
+                                           "config.json).", callback=out_dir)],
     sigma: Annotated[
         list[float] | None,
         typer.Option("--sigma", help="Risk levels of the RAP rows, space separated after one "
                                       "--sigma (e.g. --sigma 0 0.3 0.5 0.8 0.95 1)."),
     ] = None,
     more_sigmas: Annotated[list[float] | None, typer.Argument(hidden=True)] = None,
-    preset: PresetOpt = _EVAL_PRESET,
+    preset: Annotated[str | None, typer.Option(
+        help="Preset name or JSON path; its file names the model family. Default: didactic, "
+             "or with --data the womd family (the pair's checkpoints carry their config).",
+        show_default=False)] = None,
     data: Annotated[Path | None, typer.Option(help="Evaluation data (a shard folder; without "
                                                    "--preset: a womd pair, Table 2).")] = None,
     val_size: Annotated[int | None, typer.Option(help="Evaluate the first N validation "
-                                                      "scenes only.")] = None,
+                                                      "scenes only (didactic).",
+                                                 callback=positive)] = None,
     reference_samples: Annotated[int | None, typer.Option(
-        help="Unbiased samples of the reference risk (default: the preset's).")] = None,
+        help=f"Unbiased samples of the reference risk (default: the preset's; at most "
+             f"{MAX_REFERENCE_SAMPLES}).", callback=positive)] = None,
     futures: Annotated[Path | None, typer.Option(
         help="Re-simulated true futures (`rap synth`), for the columns against truth.")] = None,
     plot: Annotated[bool, typer.Option(help="Also draw risk error vs number of "
                                             "samples.")] = False,
     progress: ProgressOpt = True,
-    batch_size: Annotated[int, typer.Option(help="WOMD: scenes per forward pass.")] = 32,
-    seed: Annotated[int, typer.Option(help="WOMD: seed of the latent samples.")] = 0,
+    batch_size: Annotated[int | None, typer.Option(
+        help="WOMD: scenes per forward pass (default 32).", callback=positive)] = None,
+    seed: Annotated[int | None, typer.Option(
+        help="WOMD: seed of the latent samples (default 0).")] = None,
 ) -> None:
     """Write the results table (Table 3 didactic, Table 2 WOMD) of a trained CVAE and biaser."""
-    from models.registry import EvalRequest, family_of
+    from models.registry import EvalRequest, family_of, get_family
 
     sigmas = tuple(list(sigma or []) + list(more_sigmas or []))
-    if data is not None and preset == _EVAL_PRESET:
-        # WOMD shards and no preset named: the womd pair's checkpoints carry their config,
-        # Table 2 needs no preset (rapcli/womd_eval_cmds.py).
-        from rapcli.womd_eval_cmds import womd_eval
-
-        womd_eval(cvae, biaser, data, out, list(sigmas), reference_samples=reference_samples,
-                  futures=futures, plot=plot, batch_size=batch_size, seed=seed,
-                  progress=progress)
-        return
-    resolved = _load_any(preset)
+    _check_sample_budget(reference_samples, batch_size)
     request = EvalRequest(cvae=cvae, biaser=biaser, out=out, sigmas=sigmas, data=data,
                           val_size=val_size, reference_samples=reference_samples,
-                          futures=futures, plot=plot, progress=progress)
-    summary = _run(lambda: family_of(resolved).evaluate(resolved, request),
-                   kept=lambda: EVAL_KEPT)
+                          futures=futures, plot=plot, progress=progress,
+                          batch_size=batch_size, seed=seed)
+    if preset is None and data is not None:
+        # WOMD shards and no preset named: the pair's checkpoints carry their config, and of
+        # a preset Table 2 would use only the CPU thread count.
+        family, resolved = get_family(_WOMD_FAMILY), None
+    else:
+        resolved = _load_any(preset or _EVAL_PRESET)
+        family = family_of(resolved)
+    summary = _run(lambda: family.evaluate(resolved, request), kept=lambda: EVAL_KEPT)
     _print_table(summary.title, summary.columns, summary.rows)
+    for title, columns, rows in summary.more_tables:
+        _print_table(title, columns, rows)
+    for note in summary.notes:
+        typer.echo(note)
     for path in summary.paths:
         typer.echo(f"wrote {path}")
+
+
+def _check_sample_budget(reference_samples: int | None, batch_size: int | None) -> None:
+    """Refuse sample counts whose tensors would not fit in memory (one line, the option)."""
+    if reference_samples is not None and reference_samples > MAX_REFERENCE_SAMPLES:
+        raise typer.BadParameter(f"at most {MAX_REFERENCE_SAMPLES}, got {reference_samples}",
+                                 param_hint="--reference-samples")
+    per_pass = (batch_size or 32) * (reference_samples or 256)
+    if per_pass > MAX_SAMPLES_PER_PASS:
+        raise typer.BadParameter(
+            f"--batch-size x --reference-samples = {per_pass} samples in one forward pass, "
+            f"more than {MAX_SAMPLES_PER_PASS}; lower either", param_hint="--batch-size")
 
 
 @app.command("didactic")

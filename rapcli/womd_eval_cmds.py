@@ -1,7 +1,7 @@
 """Commands of the WOMD evaluation: Table 2, the forecast figure, forecasts, the benchmark.
 
-`rap eval --data ...` (the WOMD path of `rap eval`, dispatched from rapcli/didactic_cmds.py
-when --data is given), `rap plot forecast`, `rap forecast`, `rap bench forecast`.
+`rap plot forecast`, `rap forecast`, `rap bench forecast` (`rap eval --data ...` goes through
+the registry like every family, see rapcli/didactic_cmds.py).
 
 Each command converts its arguments and calls one library function; torch and matplotlib
 are imported inside the functions so that `rap --help` stays fast. Bad input ends with one
@@ -11,14 +11,11 @@ line naming the option and exit code 2.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, NoReturn
+from typing import Annotated, NoReturn
 
 import typer
 
-from rapcli.apps import EVAL_KEPT, app, bench_app, exit_interrupted, plot_app
-
-if TYPE_CHECKING:
-    from models.womd.table2 import Table2Config, Table2Result
+from rapcli.apps import app, bench_app, plot_app
 
 CvaeOpt = Annotated[Path, typer.Option(help="Folder written by `rap train cvae` (womd preset).")]
 BiaserOpt = Annotated[Path, typer.Option(help="Folder written by `rap train biaser`.")]
@@ -39,66 +36,6 @@ def _fail(exc: BaseException) -> NoReturn:
     message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     typer.secho(f"error: {message}", err=True, fg=typer.colors.RED)
     raise typer.Exit(code=2)
-
-
-def _print_table(result: Table2Result, config: Table2Config) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    from models.womd.table2 import BASE_COLUMNS, TRUTH_COLUMNS, counts_sentence, table_cells
-
-    console = Console()
-    parts = [(f"Table 2 ({result.counts.evaluated} agents)", BASE_COLUMNS)]
-    if result.with_truth:
-        parts.append((f"Against the re-simulated truth ({result.counts.with_truth} agents)",
-                      TRUTH_COLUMNS))
-    for title, keys in parts:
-        header, body = table_cells(result, config, keys)
-        table = Table(title=title)
-        for name in header:
-            table.add_column(name)
-        for cells in body:
-            table.add_row(*cells)
-        console.print(table)
-    console.print(counts_sentence(result))
-    for sigma, verdict in result.truth_comparison.items():
-        console.print(f"sigma {sigma}: RAP closer to the truth than the CVAE's MC CVaR: "
-                      f"{verdict['rap_closer']}; 95% intervals apart: "
-                      f"{verdict['intervals_apart']}")
-
-
-def womd_eval(
-    cvae: Path,
-    biaser: Path,
-    data: Path,
-    out: Path,
-    sigmas: list[float],
-    reference_samples: int | None = None,
-    futures: Path | None = None,
-    plot: bool = False,
-    batch_size: int = 32,
-    seed: int = 0,
-    device: str | None = None,
-    progress: bool = True,
-) -> None:
-    """`rap eval` on WOMD shards (Table 2): called by `rap eval` when --data is given."""
-    from models.womd.table2 import Table2Config, run_table2
-
-    try:
-        config = Table2Config(
-            sigmas=tuple(sigmas) if sigmas else Table2Config.sigmas,
-            reference_samples=Table2Config.reference_samples if reference_samples is None
-            else reference_samples, batch_size=batch_size, seed=seed, plot=plot,
-        )
-        result, paths = run_table2(cvae, biaser, data, out, config, futures_path=futures,
-                                   device=device, progress=progress)
-    except KeyboardInterrupt:
-        exit_interrupted(EVAL_KEPT)
-    except (ValueError, OSError) as exc:
-        _fail(exc)
-    _print_table(result, config)
-    for path in paths:
-        typer.echo(f"wrote {path}")
 
 
 @plot_app.command("forecast")

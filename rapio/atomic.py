@@ -108,3 +108,24 @@ def _alive(pid: int) -> bool:
     except OSError:
         return True  # no /proc (not Linux): trust kill()
     return stat.rsplit(")", 1)[-1].split()[:1] not in (["Z"], ["X"])
+
+
+def remove_stale_outputs(folder: str | Path, names: tuple[str, ...],
+                         written: list[Path]) -> list[Path]:
+    """Remove the files of ``names`` in ``folder`` that this run did not write.
+
+    A command that writes an optional file (a figure only with --plot, say) calls this after
+    writing its set, so that a folder never holds this run's table beside an earlier run's
+    figure.
+
+    Returns:
+        The removed paths.
+    """
+    keep = {Path(p).name for p in written}
+    removed = []
+    for name in names:
+        path = Path(folder) / name
+        if name not in keep and path.is_file():
+            path.unlink()
+            removed.append(path)
+    return removed

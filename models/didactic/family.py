@@ -74,7 +74,9 @@ class DidacticFamily:
 
         _refuse(request, {"data": _NO_DATA, "futures": "the simulator has no re-simulated "
                                                        "futures file",
-                          "plot": "use `rap plot risk-vs-samples`"})
+                          "plot": "use `rap plot risk-vs-samples`",
+                          "batch_size": "Table 3 batches by the preset's eval section",
+                          "seed": "the preset's eval.seed seeds Table 3"})
         resolved = with_options(preset, "eval", {
             "val_size": (request.val_size, "--val-size"),
             "reference_samples": (request.reference_samples, "--reference-samples"),

@@ -462,6 +462,12 @@ def write_table2(
     return paths
 
 
+EVAL_OUTPUTS: Final[tuple[str, ...]] = (
+    "table2.csv", "table2.json", "table2.md", "table2.tex", "config.json",
+    "risk_vs_samples.png", "risk_vs_samples.json")
+"""Every file `rap eval` may write into its --out folder (the figure only with --plot)."""
+
+
 def run_table2(
     cvae_dir: Path,
     biaser_dir: Path,
@@ -528,6 +534,9 @@ def run_table2(
         plot_risk_vs_samples(result.curves, png)
         atomic_write_json(png.with_suffix(".json"), result.curves)
         paths += [png, png.with_suffix(".json")]
+    from rapio.atomic import remove_stale_outputs
+
+    remove_stale_outputs(out_dir, EVAL_OUTPUTS, paths)  # one run's set, no earlier figure
     return result, paths
 
 
@@ -554,6 +563,7 @@ def evaluate_request(
     from models.training.checkpoint import CheckpointError
     from models.womd.forecast_api import DataSourceError
     from models.womd.futures_truth import FuturesFileError
+    from preprocess.shards.reader import CorruptShardError
     from preprocess.shards.schema import SchemaVersionError
 
     if request.data is None:
@@ -561,6 +571,9 @@ def evaluate_request(
                                     "shard folder")
     if request.val_size is not None:
         raise UnsupportedOption("--val-size", "womd", "evaluate a smaller shard folder instead")
+    batch_size = batch_size if getattr(request, "batch_size", None) is None \
+        else request.batch_size
+    seed = seed if getattr(request, "seed", None) is None else request.seed
     try:
         config = Table2Config(
             sigmas=tuple(request.sigmas) or Table2Config.sigmas,
@@ -574,7 +587,7 @@ def evaluate_request(
         result, paths = run_table2(Path(request.cvae), Path(request.biaser), Path(request.data),
                                    Path(request.out), config, futures_path=request.futures,
                                    device=device, progress=request.progress)
-    except CheckpointError:
+    except (CheckpointError, CorruptShardError):
         raise
     except (DataSourceError, SchemaVersionError) as exc:
         raise OptionError("--data", str(exc)) from exc
@@ -583,11 +596,20 @@ def evaluate_request(
     except ValueError as exc:  # messages of this package start with the option they concern
         named = re.match(r"(--[a-z-]+)", str(exc))
         raise OptionError(named.group(1) if named else "--data", str(exc)) from exc
-    header, body = table_cells(result, config)
+    header, body = table_cells(result, config, BASE_COLUMNS)
     c = result.counts
     title = (f"Table 2 ({c.evaluated} agents; {c.excluded_no_final_step} excluded: no valid "
              "final ground-truth step)")
-    return EvalSummary(title, header[:], body, paths)
+    more = []
+    if result.with_truth:
+        truth_header, truth_body = table_cells(result, config, TRUTH_COLUMNS)
+        more.append((f"Against the re-simulated truth ({c.with_truth} agents)", truth_header,
+                     truth_body))
+    notes = [counts_sentence(result)] + [
+        f"sigma {sigma}: RAP closer to the truth than the CVAE's MC CVaR: "
+        f"{verdict['rap_closer']}; 95% intervals apart: {verdict['intervals_apart']}"
+        for sigma, verdict in result.truth_comparison.items()]
+    return EvalSummary(title, header[:], body, paths, notes, more)
 
 
 def evaluate_womd(preset: Any, request: Any) -> Any:
