@@ -10,6 +10,7 @@ are imported inside the functions so that `rap --help` stays fast.
 
 from __future__ import annotations
 
+import errno
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -17,7 +18,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from rapcli.apps import EVAL_KEPT, app, exit_interrupted, plot_app, train_app
-from rapcli.validate import out_dir, positive
+from rapcli.validate import at_most, out_dir, png_file, positive
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
@@ -88,6 +89,8 @@ def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
     except (CheckpointError, CorruptShardError) as exc:
         _fail(exc)
+    except OSError as exc:  # writing config.json, metrics or tables: a full disk, say
+        _fail(OSError(f"disk full: {exc}") if exc.errno == errno.ENOSPC else exc)
 
 
 def _echo_training(summary: Any) -> None:
@@ -98,7 +101,7 @@ def _echo_training(summary: Any) -> None:
 @train_app.command("cvae")
 def train_cvae_cmd(
     out: Annotated[Path, typer.Option(help="Output folder (last.pt, best.pt, config.json, "
-                                           "metrics.jsonl/csv).")],
+                                           "metrics.jsonl/csv).", callback=out_dir)],
     preset: PresetOpt = "didactic",
     resume: ResumeOpt = False,
     epochs: Annotated[int | None, typer.Option(help="Override the CVAE epochs (e.g. to "
@@ -120,7 +123,8 @@ def train_cvae_cmd(
 @train_app.command("biaser")
 def train_biaser_cmd(
     cvae: CvaeOpt,
-    out: Annotated[Path, typer.Option(help="Output folder of the biased encoder.")],
+    out: Annotated[Path, typer.Option(help="Output folder of the biased encoder.",
+                                      callback=out_dir)],
     preset: PresetOpt = "didactic",
     resume: ResumeOpt = False,
     epochs: Annotated[int | None, typer.Option(help="Override the biaser epochs.")] = None,
@@ -237,7 +241,7 @@ def _check_sample_budget(reference_samples: int | None, batch_size: int | None) 
 @app.command("didactic")
 def didactic_cmd(
     out: Annotated[Path, typer.Option(help="Output folder (cvae/, biaser/, eval/, "
-                                           "timings.json).")],
+                                           "timings.json).", callback=out_dir)],
     preset: PresetOpt = "didactic-tiny",
     progress: ProgressOpt = True,
 ) -> None:
@@ -288,7 +292,7 @@ def _write_numbers(out: Path, numbers: dict[str, Any]) -> None:
 
 
 OutPng = Annotated[Path, typer.Option(help="PNG to write (the plotted numbers go beside it "
-                                           "as .json).")]
+                                           "as .json).", callback=png_file)]
 
 
 @plot_app.command("travel-histogram")
@@ -297,7 +301,8 @@ def plot_travel_histogram_cmd(
     scene: Annotated[str, typer.Option(help="safer-slow (the paper's figure) or "
                                             "safer-fast.")] = "safer-slow",
     sigma: Annotated[float, typer.Option(help="Risk level of the biased panel.")] = 0.95,
-    samples: Annotated[int, typer.Option(help="Episodes / forecasts per panel.")] = 4000,
+    samples: Annotated[int, typer.Option(help="Episodes / forecasts per panel (at most "
+                                              "100000).", callback=at_most(100000))] = 4000,
     seed: Annotated[int, typer.Option(help="Seed of episodes and samples.")] = 0,
 ) -> None:
     """Travel-distance histograms coloured by mean TTC cost: truth, unbiased, biased."""
@@ -311,10 +316,13 @@ def plot_travel_histogram_cmd(
 @plot_app.command("risk-vs-samples")
 def plot_risk_vs_samples_cmd(
     cvae: CvaeOpt, biaser: BiaserOpt, out: OutPng, preset: PresetOpt = "didactic",
-    scenes: Annotated[int, typer.Option(help="First N validation scenes.")] = 1000,
-    max_samples: Annotated[int, typer.Option(help="Largest number of samples.")] = 256,
-    reference_samples: Annotated[int, typer.Option(help="Unbiased samples of the "
-                                                        "reference CVaR.")] = 4096,
+    scenes: Annotated[int, typer.Option(help="First N validation scenes.",
+                                        callback=positive)] = 1000,
+    max_samples: Annotated[int, typer.Option(help="Largest number of samples (at most "
+                                                  "4096).", callback=at_most(4096))] = 256,
+    reference_samples: Annotated[int, typer.Option(
+        help=f"Unbiased samples of the reference CVaR (at most {MAX_REFERENCE_SAMPLES}).",
+        callback=at_most(MAX_REFERENCE_SAMPLES))] = 4096,
     seed: Annotated[int, typer.Option(help="Seed of all samples.")] = 0,
 ) -> None:
     """Risk-estimation error vs number of samples (1..256), biased vs Monte-Carlo CVaR."""

@@ -188,13 +188,14 @@ def bench_preprocess_cmd(
     """Time preprocessing per scenario per core against a plain protobuf parse (same run)."""
     from preprocess.bench import render_bench, run_bench
     from preprocess.config import PreprocessConfig
+    from preprocess.errors import InputError
 
     try:
         results = run_bench(
             list(inputs) if inputs else None, PreprocessConfig(pairs=pairs),
             repeats=repeats, replicate=replicate,
         )  # fmt: skip
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, InputError) as exc:  # e.g. a file that is not a TFRecord
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     render_bench(results)

@@ -112,11 +112,12 @@ def stats_cmd(
     ] = None,
 ) -> None:
     """Run `synth.stats.run_stats`."""
+    from preprocess.errors import InputError
     from synth.stats import render_stats, run_stats
 
     try:
         report = run_stats(directory, out)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, OSError, InputError) as exc:  # a truncated record names its file
         _fail(exc)
         return
     render_stats(report)
@@ -141,5 +142,5 @@ def benchmark_cmd(
 
     try:
         run_benchmark(name, out, workers=workers, scale=scale)
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:
         _fail(exc)

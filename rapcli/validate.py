@@ -119,3 +119,46 @@ def parse_with(parser: Callable[[str], Any]) -> Callable[[Any], Any]:
 def fail(option: str, exc: BaseException) -> typer.BadParameter:
     """Return a BadParameter for an error the library found in an option's value (to raise)."""
     return typer.BadParameter(str(exc), param_hint=option)
+
+
+def at_most(limit: int, why: str = "") -> Callable[[Any], Any]:
+    """Reject a number below 1 or above ``limit`` (a documented bound on a size option)."""
+
+    def check(value: Any) -> Any:
+        positive(value)
+        if value is not None and value > limit:
+            raise typer.BadParameter(f"at most {limit}{f' ({why})' if why else ''}, got {value}")
+        return value
+
+    return check
+
+
+def torch_device(value: str | None) -> str | None:
+    """Check a torch device string (cpu, cuda, cuda:1, ...); None passes (the default)."""
+    if value is None:
+        return value
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise typer.BadParameter(f"{value!r} is not a torch device (cpu, cuda, cuda:1, ...)"
+                                 ) from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            raise typer.BadParameter(f"{value}: CUDA is not available on this machine")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise typer.BadParameter(f"{value}: this machine has {torch.cuda.device_count()} "
+                                     "CUDA device(s)")
+    elif device.type != "cpu" and not (device.type == "mps" and torch.backends.mps.is_available()):
+        raise typer.BadParameter(f"{value}: device type {device.type!r} is not available here")
+    return value
+
+
+def png_file(value: Path | None) -> Path | None:
+    """Check a figure output: a .png file (its plotted numbers go beside it as .json)."""
+    out_file(value)
+    if value is not None and value.suffix.lower() != ".png":
+        raise typer.BadParameter(f"{value}: the figure is written as PNG; give a name ending "
+                                 "in .png (its numbers go beside it as .json)")
+    return value

@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from rapcli.apps import app, bench_app
+from rapcli.validate import at_most, positive
 
 
 @app.command("view")
@@ -65,9 +66,12 @@ def bench_viewer(
     biaser: Annotated[
         list[Path] | None, typer.Option(help="`rap train biaser` folder of a --cvae family.")
     ] = None,
-    samples: Annotated[int, typer.Option(help="Forecasts per panel.")] = 16,
-    moves: Annotated[int, typer.Option(help="Sigma moves timed (median reported).")] = 10,
-    threads: Annotated[int, typer.Option(help="torch intra-op threads.")] = 1,
+    samples: Annotated[int, typer.Option(help="Forecasts per panel (at most 4096).",
+                                         callback=at_most(4096))] = 16,
+    moves: Annotated[int, typer.Option(help="Sigma moves timed (median reported).",
+                                       callback=positive)] = 10,
+    threads: Annotated[int, typer.Option(help="torch intra-op threads.",
+                                         callback=positive)] = 1,
 ) -> None:
     """Time a sigma-slider move of `rap view` beside one forecast call (and their ratio)."""
     import torch

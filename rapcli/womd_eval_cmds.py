@@ -16,6 +16,7 @@ from typing import Annotated, NoReturn
 import typer
 
 from rapcli.apps import app, bench_app, plot_app
+from rapcli.validate import at_most, out_file, png_file, positive, torch_device
 
 CvaeOpt = Annotated[Path, typer.Option(help="Folder written by `rap train cvae` (womd preset).")]
 BiaserOpt = Annotated[Path, typer.Option(help="Folder written by `rap train biaser`.")]
@@ -28,7 +29,9 @@ FuturesOpt = Annotated[
     Path | None, typer.Option(help="futures.parquet of `rap synth generate --resample K`.")
 ]
 DeviceOpt = Annotated[str | None, typer.Option(help="cpu, cuda, cuda:1... (default: CUDA when "
-                                                    "available).")]
+                                                    "available).", callback=torch_device)]
+MAX_FORECAST_SAMPLES = 65536
+"""Largest --samples of one scene's forecast (65536 x 80 steps x 2 floats: 42 MB)."""
 SeedOpt = Annotated[int, typer.Option(help="Seed of the latent samples.")]
 
 
@@ -44,10 +47,11 @@ def plot_forecast_cmd(
     biaser: BiaserOpt,
     data: DataOpt,
     out: Annotated[Path, typer.Option(help="PNG to write (the plotted numbers go beside it "
-                                           "as .json).")],
+                                           "as .json).", callback=png_file)],
     index: IndexOpt = 0,
     sigma: Annotated[float, typer.Option(help="Risk level of the biased panel.")] = 0.95,
-    samples: Annotated[int, typer.Option(help="Forecasts per panel.")] = 16,
+    samples: Annotated[int, typer.Option(help="Forecasts per panel (at most 4096).",
+                                         callback=at_most(4096))] = 16,
     futures: FuturesOpt = None,
     seed: SeedOpt = 0,
     device: DeviceOpt = None,
@@ -75,12 +79,14 @@ def forecast_cmd(
     cvae: CvaeOpt,
     data: DataOpt,
     out: Annotated[Path, typer.Option(help="FILE.json (nested) or FILE.parquet (one row per "
-                                           "sample), world coordinates.")],
+                                           "sample), world coordinates.", callback=out_file)],
     biaser: OptBiaserOpt = None,
     index: IndexOpt = 0,
     sigma: Annotated[float | None, typer.Option(help="Risk level of the biased encoder; "
                                                      "unbiased samples when omitted.")] = None,
-    samples: Annotated[int, typer.Option(help="Forecast samples.")] = 16,
+    samples: Annotated[int, typer.Option(help=f"Forecast samples (at most "
+                                              f"{MAX_FORECAST_SAMPLES}).",
+                                         callback=at_most(MAX_FORECAST_SAMPLES))] = 16,
     seed: SeedOpt = 0,
     device: DeviceOpt = None,
 ) -> None:
@@ -120,10 +126,12 @@ def bench_forecast_cmd(
     index: IndexOpt = 0,
     sigma: Annotated[float | None, typer.Option(help="Time biased samples at this risk "
                                                      "level (needs --biaser).")] = None,
-    repeats: Annotated[int, typer.Option(help="Timed calls per number of samples.")] = 20,
+    repeats: Annotated[int, typer.Option(help="Timed calls per number of samples.",
+                                         callback=positive)] = 20,
     threads: Annotated[int | None, typer.Option(help="torch CPU threads (default: torch's "
-                                                     "choice).")] = None,
-    out: Annotated[Path | None, typer.Option(help="Also write the figures as JSON.")] = None,
+                                                     "choice).", callback=positive)] = None,
+    out: Annotated[Path | None, typer.Option(help="Also write the figures as JSON.",
+                                             callback=out_file)] = None,
     device: DeviceOpt = None,
 ) -> None:
     """Inference latency at batch 1 for 1, 16, 256 samples (ratio to 1), peak memory at 20."""

@@ -34,6 +34,14 @@ from synth.families import FAMILIES
 
 CHUNK_SCENES: Final[int] = 32
 """Scenes simulated side by side in one numpy state (amortises per-call overhead)."""
+MAX_INDEX: Final[int] = 2**63 - 1
+"""Scene indices and seeds are stored as int64."""
+MAX_RESAMPLE: Final[int] = 4096
+"""Largest --resample K: a chunk simulates CHUNK_SCENES x K futures side by side."""
+FUTURE_BYTES: Final[int] = 80 * 2 * 8
+"""Bytes of one re-simulated future (80 steps, x and y, float64)."""
+MAX_FUTURES_BYTES: Final[int] = 4 * 2**30
+"""Largest total of futures held in memory by one run (scenes x resample x FUTURE_BYTES)."""
 CONFIG_NAME: Final[str] = "synth_config.json"
 SCENES_NAME: Final[str] = "scenes.parquet"
 FUTURES_NAME: Final[str] = "futures.parquet"
@@ -88,6 +96,20 @@ class SynthConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
                 raise ValueError(f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
+        if self.start + self.scenes - 1 > MAX_INDEX:
+            raise ValueError(f"SynthConfig.start: scene indices are int64, so start + scenes - 1 "
+                             f"must be at most {MAX_INDEX}, got {self.start + self.scenes - 1}")
+        if self.seed > MAX_INDEX:
+            raise ValueError(f"SynthConfig.seed must be at most {MAX_INDEX}, got {self.seed}")
+        if self.resample > MAX_RESAMPLE:
+            raise ValueError(f"SynthConfig.resample must be at most {MAX_RESAMPLE}, got "
+                             f"{self.resample}")
+        held = self.scenes * self.resample * FUTURE_BYTES
+        if held > MAX_FUTURES_BYTES:
+            raise ValueError(
+                f"SynthConfig.resample: {self.scenes} scenes x {self.resample} futures hold "
+                f"{held / 2**30:.1f} GiB in memory until futures.parquet is written (at most "
+                f"{MAX_FUTURES_BYTES / 2**30:.0f} GiB); generate fewer scenes per run")
         if self.files > self.scenes:
             raise ValueError(f"SynthConfig.files={self.files} > scenes={self.scenes}")
         if not self.families:

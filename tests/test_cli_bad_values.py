@@ -1,4 +1,4 @@
-"""Every wrong command-line value ends in one line naming the option, exit code 2 (issue 6, 3).
+"""Every wrong command-line value ends in one line naming the option, exit code 2.
 
 The first tests walk the whole command tree of the app, so commands added later are covered
 without editing this file: `--help` works, an unknown option and a value of the wrong type
@@ -158,6 +158,53 @@ BAD_VALUES = [
     (["preprocess", "{empty}", "--out", "{empty}/o", "--shard", "1/x"], "--shard"),
     (["fixtures", "generate", "--out", "{file}"], "'--out'"),
     (["fixtures", "check", "--dir", "/nonexistent/fixtures"], "'--dir'"),
+    # an existing regular file as an output folder
+    (["train", "cvae", "--preset", "didactic-tiny", "--out", "{file}"], "'--out'"),
+    (["train", "biaser", "--preset", "didactic-tiny", "--cvae", "{empty}", "--out", "{file}"],
+     "'--out'"),
+    (["eval", "--cvae", "{empty}", "--biaser", "{empty}", "--out", "{file}"], "'--out'"),
+    (["didactic", "--out", "{file}"], "'--out'"),
+    (["synth", "generate", "--scenes", "2", "--out", "{file}"], "'--out'"),
+    (["synth", "stats", "{empty}", "--out", "{file}"], "'--out'"),
+    (["synth", "benchmark", "synth-v1", "--out", "{file}"], "'--out'"),
+    (["bench", "train", "--data", "{empty}", "--out", "{empty}"], "'--out'"),
+    # devices, threads, repeats
+    (["forecast", "--cvae", "{empty}", "--data", "{empty}", "--out", "{empty}/f.json",
+      "--device", "bogus"], "'--device'"),
+    (["bench", "train", "--data", "{empty}", "--device", "bogus"], "'--device'"),
+    (["bench", "forecast", "--data", "{empty}", "--preset", "womd-tiny", "--threads", "0"],
+     "'--threads'"),
+    (["bench", "forecast", "--data", "{empty}", "--preset", "womd-tiny", "--repeats", "0"],
+     "'--repeats'"),
+    (["bench", "train", "--data", "{empty}", "--repeats", "0"], "'--repeats'"),
+    (["bench", "viewer", "--shards", "{empty}", "--threads", "0"], "'--threads'"),
+    # sizes: a documented maximum, checked before anything is allocated
+    (["bench", "train", "--data", "{empty}", "--batch-size", "100000"], "at most 1024"),
+    (["eval", "--cvae", "{empty}", "--biaser", "{empty}", "--out", "{empty}/e",
+      "--reference-samples", "50000"], "at most 16384"),
+    (["eval", "--cvae", "{empty}", "--biaser", "{empty}", "--out", "{empty}/e",
+      "--reference-samples", "0"], "'--reference-samples'"),
+    (["plot", "risk-vs-samples", "--cvae", "{empty}", "--biaser", "{empty}", "--out",
+      "{empty}/r.png", "--reference-samples", "50000"], "at most 16384"),
+    (["forecast", "--cvae", "{empty}", "--data", "{empty}", "--out", "{empty}/f.json",
+      "--samples", "10000000"], "at most 65536"),
+    (["synth", "generate", "--out", "{empty}/s", "--scenes", "2", "--resample", "100000"],
+     "--resample must be at most 4096"),
+    (["synth", "generate", "--out", "{empty}/s", "--scenes", "100000", "--resample", "4096"],
+     "GiB in memory"),
+    (["synth", "generate", "--out", "{empty}/s", "--scenes", "2", "--start",
+      "9223372036854775807"], "--start: scene indices are int64"),
+    # figures are PNG files, their numbers beside them as .json
+    (["plot", "forecast", "--cvae", "{empty}", "--biaser", "{empty}", "--data", "{empty}",
+      "--out", "{empty}/fig.json"], "give a name ending in .png"),
+    (["plot", "forecast", "--cvae", "{empty}", "--biaser", "{empty}", "--data", "{empty}",
+      "--out", "{empty}/x.jpg"], "give a name ending in .png"),
+    (["plot", "latent", "--cvae", "{empty}", "--biaser", "{empty}", "--out", "{empty}/x.json"],
+     "give a name ending in .png"),
+    # files that are not what the command reads
+    (["bench", "preprocess", "{file}"], "a_file: record 0 at byte 0"),
+    (["eval", "--preset", "didactic", "--cvae", "{empty}", "--biaser", "{empty}", "--out",
+      "{empty}/e", "--seed", "3"], "--seed is not used by the 'didactic' family"),
 ]
 
 

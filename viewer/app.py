@@ -49,6 +49,60 @@ class ServeConfig:
         return self.host not in (LOOPBACK, "localhost", "::1")
 
 
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1")
+WILDCARDS = ("0.0.0.0", "::", "")
+
+
+def check_host(host: str) -> None:
+    """Check that ``host`` names an interface of this machine that can be bound.
+
+    Raises:
+        ValueError: naming --host when the name does not resolve or is not an address here
+            (rather than the web server's later "cannot find empty port").
+    """
+    import socket
+
+    try:
+        infos = socket.getaddrinfo(host, None, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as exc:
+        raise ValueError(f"--host {host}: not an address or a known host name ({exc})") from exc
+    family, _, _, _, address = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        try:
+            probe.bind((address[0], 0))
+        except OSError as exc:
+            raise ValueError(f"--host {host}: not an address of this machine ({exc.strerror})"
+                             ) from exc
+
+
+def allowed_hosts(host: str) -> list[str]:
+    """Host-header values the server answers (any other gets 400): DNS rebinding refused.
+
+    A page of another site whose name an attacker re-points at this machine sends its own
+    name as Host; only the bound address, this machine's names and loopback are accepted.
+    """
+    import socket
+
+    names = set(LOOPBACK_NAMES)
+    if host in WILDCARDS:
+        names |= {socket.gethostname(), socket.getfqdn()}
+        try:
+            names |= {str(info[4][0]) for info in socket.getaddrinfo(socket.gethostname(), None)}
+        except socket.gaierror:
+            pass
+    else:
+        names.add(host)
+    return sorted(n for n in names if n)
+
+
+def host_check_middleware(host: str) -> list[Any]:
+    """Return the Starlette middleware that enforces :func:`allowed_hosts` (for FastAPI)."""
+    from starlette.middleware import Middleware
+    from starlette.middleware.trustedhost import TrustedHostMiddleware
+
+    return [Middleware(TrustedHostMiddleware, allowed_hosts=allowed_hosts(host))]
+
+
 def load_viewers(sources: ViewerSources) -> Any:
     """Load the models once and build the callbacks of both tabs.
 
@@ -196,8 +250,13 @@ def build_app(sources: ViewerSources, callbacks: Any) -> Any:
 def serve(sources: ViewerSources, config: ServeConfig) -> None:
     """Load the models, build the page and serve it until interrupted.
 
-    Prints a warning first when `config.host` is reachable from other machines.
+    Prints a warning first when `config.host` is reachable from other machines. Requests
+    whose Host header is not this machine's (see :func:`allowed_hosts`) get 400.
+
+    Raises:
+        ValueError: naming --host when it is not an address of this machine.
     """
+    check_host(config.host)
     if config.exposed:
         print(EXPOSED_WARNING.format(host=config.host, port=config.port), flush=True)
     callbacks = load_viewers(sources)
@@ -209,5 +268,6 @@ def serve(sources: ViewerSources, config: ServeConfig) -> None:
     page.queue(default_concurrency_limit=1)
     page.launch(server_name=config.host, server_port=config.port, share=False,
                 inbrowser=False, ssr_mode=False, show_error=True, footer_links=[],
+                app_kwargs={"middleware": host_check_middleware(config.host)},
                 theme=gr.themes.Default(font=["system-ui", "sans-serif"],
                                         font_mono=["ui-monospace", "monospace"]))

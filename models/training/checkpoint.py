@@ -8,6 +8,7 @@ tensors, plain containers and numbers, so a file that would call a function when
 from __future__ import annotations
 
 import pickle
+import shutil
 import warnings
 import zipfile
 from pathlib import Path
@@ -50,10 +51,23 @@ class ConfigMismatchError(CheckpointError):
 
 
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """Save ``payload`` (with the format tag added) to ``path`` atomically."""
+    """Save ``payload`` (with the format tag added) to ``path`` atomically.
+
+    Raises:
+        CheckpointError: the file could not be written (a full disk, say: torch reports it
+            as "unexpected pos ..."); ``path`` keeps its previous content.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(path) as tmp:
-        torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+    try:
+        with atomic_path(path) as tmp:
+            torch.save({"format": CHECKPOINT_FORMAT, **payload}, tmp)
+    except (OSError, RuntimeError) as exc:
+        free = shutil.disk_usage(path.parent).free
+        first = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        kept = "keeps the previous one" if path.exists() else "was not written"
+        raise CheckpointError(f"{path}: could not write the checkpoint ({first}; "
+                              f"{free / 2**20:.0f} MiB free on its disk); {path.name} {kept}"
+                              ) from exc
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
