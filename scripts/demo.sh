@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The README's main command: make a virtual environment, install the package (CPU torch
-# pinned here only), then run the main job end to end on the tiny embedded fixtures:
+# The README's main command: make a virtual environment, install the package at the exact
+# versions of constraints.txt (the CPU torch wheel is pinned here and there only), then run the main job end to end on the tiny embedded fixtures:
 #   1. WOMD ingest: preprocess the synthetic fixtures (both formats) into Parquet shards,
 #      inspect them and draw one scene;
 #   2. the WOMD forecaster at tiny size on those shards: CVAE, risk-biased encoder, Table 2,
@@ -11,8 +11,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
 .venv/bin/pip install -q --upgrade pip
-.venv/bin/pip install -q "torch==2.13.0"
-.venv/bin/pip install -q -e ".[dev]"
+.venv/bin/pip install -q -c constraints.txt "torch==2.13.0"
+.venv/bin/pip install -q -c constraints.txt -e ".[dev]"
 export COLUMNS="${COLUMNS:-120}"
 rap=.venv/bin/rap
 out=runs/demo

@@ -478,7 +478,7 @@ def _roadgraph_features(
         direction[:-1][same] = unit[same]
 
     def padded(values: np.ndarray, fill: float, dtype: type) -> np.ndarray:
-        out = np.full((samples, *values.shape[1:]), fill, dtype=dtype)
+        out: np.ndarray = np.full((samples, *values.shape[1:]), fill, dtype=dtype)
         out[:count] = values
         return out
 

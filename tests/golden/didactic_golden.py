@@ -122,7 +122,7 @@ def network_values() -> dict[str, Any]:
         loss.backward()
         grad = task.biaser.encoder.mlp[0].weight.grad
         assert grad is not None
-        out[f"step_{sampling}"] = {"loss": float(loss), **parts,
+        out[f"step_{sampling}"] = {"loss": float(loss.detach()), **parts,
                                    "grad_first_layer_sum": float(grad.double().sum()),
                                    "grad_first_layer_abs_sum": float(grad.double().abs().sum())}
         with torch.no_grad():

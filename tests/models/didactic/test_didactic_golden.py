@@ -15,21 +15,27 @@ import torch
 
 from tests.golden.didactic_golden import GOLDEN_PATH, network_values, table3_tiny_values
 
-TOL = 1e-6
+# float32 kernels differ between torch's CPU paths (ATEN_CPU_CAPABILITY default, avx2,
+# avx512): the tolerances are a few times the largest difference that
+# tests/golden/measure_paths.py found between those paths (README.md in tests/golden/).
+# The networks are one forward/backward pass: differences in the last bits only. The tiny
+# preset trains for 7 epochs, which amplifies them to about 2% on the Table 3 cells.
+NETWORKS_TOL = (2e-5, 1e-6)  # (relative, absolute)
+TABLE3_TINY_TOL = (6e-2, 1e-3)
 
 
-def _compare(expected: Any, found: Any, where: str = "") -> None:
-    """Assert equal structure and numbers within TOL (absolute and relative)."""
+def _compare(expected: Any, found: Any, tol: tuple[float, float], where: str = "") -> None:
+    """Assert equal structure, and numbers within ``tol`` = (relative, absolute)."""
     if isinstance(expected, dict):
         assert isinstance(found, dict) and sorted(found) == sorted(expected), where
         for key in expected:
-            _compare(expected[key], found[key], f"{where}.{key}")
+            _compare(expected[key], found[key], tol, f"{where}.{key}")
     elif isinstance(expected, list):
         assert isinstance(found, list) and len(found) == len(expected), where
         for i, (e, f) in enumerate(zip(expected, found, strict=True)):
-            _compare(e, f, f"{where}[{i}]")
+            _compare(e, f, tol, f"{where}[{i}]")
     elif isinstance(expected, float) and isinstance(found, (int, float)):
-        assert math.isclose(found, expected, rel_tol=TOL, abs_tol=TOL), (
+        assert math.isclose(found, expected, rel_tol=tol[0], abs_tol=tol[1]), (
             f"{where}: golden {expected!r}, now {found!r}")
     else:
         assert found == expected, f"{where}: golden {expected!r}, now {found!r}"
@@ -49,7 +55,8 @@ def _one_thread():
 
 
 def test_networks_match_the_golden_values(golden: dict[str, Any]) -> None:
-    _compare(golden["networks"], json.loads(json.dumps(network_values())), "networks")
+    _compare(golden["networks"], json.loads(json.dumps(network_values())), NETWORKS_TOL,
+             "networks")
 
 
 @pytest.mark.slow
@@ -57,4 +64,4 @@ def test_tiny_preset_table3_and_training_match_the_golden_values(
         golden: dict[str, Any]) -> None:
     """The didactic-tiny preset end to end (about 10 s): every Table 3 cell, every epoch."""
     found = json.loads(json.dumps(table3_tiny_values()))
-    _compare(golden["table3_tiny"], found, "table3_tiny")
+    _compare(golden["table3_tiny"], found, TABLE3_TINY_TOL, "table3_tiny")
