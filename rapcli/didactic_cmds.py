@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rapcli.apps import EVAL_KEPT, app, exit_interrupted, plot_app, train_app
+from rapcli.apps import EVAL_KEPT, app, exit_interrupted, is_main_process, plot_app, train_app
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
@@ -89,6 +89,9 @@ def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
 
 
 def _echo_training(summary: Any) -> None:
+    # under torchrun rank 0 alone: the others may end before it has written the checkpoint
+    if not is_main_process():
+        return
     typer.echo(f"best epoch {summary.best_epoch}: {summary.metric} {summary.value:.4f} -> "
                f"{summary.checkpoint}")
 

@@ -96,3 +96,16 @@ def barrier(ctx: DistContext) -> None:
     """Wait for every rank (no-op in one process)."""
     if ctx.distributed:
         dist.barrier()
+
+
+def all_gather_tensor(value: torch.Tensor, ctx: DistContext) -> list[torch.Tensor]:
+    """Every rank's copy of ``value`` (same shape and dtype on all ranks), in rank order.
+
+    On the CPU in one process: ``[value]``. The results are on ``value``'s device.
+    """
+    if not ctx.distributed:
+        return [value.detach().clone()]
+    on = value.detach().to(ctx.device) if ctx.device.type == "cuda" else value.detach()
+    parts = [torch.empty_like(on) for _ in range(ctx.world_size)]
+    dist.all_gather(parts, on.contiguous())
+    return [p.to(value.device) for p in parts]

@@ -5,6 +5,10 @@ the optimiser's state, ``last.pt``/``best.pt`` (each with the resolved config),
 ``config.json``, ``metrics.jsonl``/``metrics.csv`` and the progress bar. All randomness of a
 task must come from the ``generator`` it is handed, so that a resumed run continues exactly
 as an uninterrupted one would.
+
+Under DistributedDataParallel every rank draws from its own stream (:func:`rank_seed`: rank 0
+keeps the seed, so one process is unchanged), as one process drawing the whole global batch
+would; the checkpoints hold every rank's generator state, so each rank resumes its own.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from enum import Enum
 from pathlib import Path
 from typing import Any, Protocol
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 from tqdm import tqdm
@@ -32,6 +37,7 @@ from models.training.checkpoint import (
     save_checkpoint,
 )
 from models.training.config_io import to_jsonable
+from models.training.distributed import DistContext, all_gather_tensor
 from models.training.metrics_log import MetricsLog
 from rapio.atomic import atomic_write_json
 
@@ -137,6 +143,12 @@ class TrainerConfig:
             of a distributed run, which train and validate but leave the files to rank 0).
         record_steps: add the optimiser-step count (``step``, continued by a resume) to
             every metrics row.
+        dist: the process group (default: one process). Distributed, the generator states
+            of all ranks are gathered into every checkpoint (a collective each epoch) and
+            each rank restores its own on resume.
+        skipped_samples: training samples an epoch leaves out (e.g. the remainder of the
+            last batches, :meth:`preprocess.data.stream.ShardStream.skipped_samples`); when
+            given, every metrics row and epoch line carries it as ``skipped_samples``.
     """
 
     out_dir: Path
@@ -154,6 +166,8 @@ class TrainerConfig:
     loss_is_finite: Callable[[Tensor], bool] | None = None
     write_outputs: bool = True
     record_steps: bool = False
+    dist: DistContext = field(default_factory=DistContext)
+    skipped_samples: Callable[[], int] | None = None
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -174,12 +188,36 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def seeded_setup(seed: int, threads: int | None = None) -> torch.Generator:
-    """Seed torch's global RNG (parameter initialisation) and return a loop generator."""
+def rank_seed(seed: int, rank: int, *extra: int) -> int:
+    """Return the seed of a rank's loop generator.
+
+    ``seed`` itself on rank 0 (without ``extra``), else a seed derived from
+    ``(seed, rank, *extra)`` by numpy's SeedSequence: every rank has a stream of its own, and
+    one process keeps the stream it always had.
+    """
+    if rank < 0:
+        raise ValueError(f"rank must be >= 0, got {rank!r}")
+    if rank == 0 and not extra:
+        return seed
+    entropy = [seed % 2**64, rank, *(int(e) % 2**64 for e in extra)]
+    return int(np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint64)[0] >> 1)
+
+
+def seeded_setup(seed: int, threads: int | None = None, rank: int = 0) -> torch.Generator:
+    """Seed torch's global RNG and return this rank's loop generator.
+
+    Args:
+        seed: the run's seed.
+        threads: torch's intra-op threads (None: unchanged).
+        rank: the process's rank. The global RNG (parameter initialisation) gets ``seed`` on
+            every rank, so all ranks build the same modules; the loop generator gets
+            :func:`rank_seed` ``(seed, rank)``, so the ranks draw different noise, sigmas and
+            latents for their shares of a global batch.
+    """
     if threads is not None:
         torch.set_num_threads(threads)
     torch.manual_seed(seed)
-    return torch.Generator().manual_seed(seed)
+    return torch.Generator().manual_seed(rank_seed(seed, rank))
 
 
 class Trainer:
@@ -207,7 +245,14 @@ class Trainer:
         self.global_step = 0
 
     # -- checkpoints ----------------------------------------------------------------------
-    def _payload(self, epoch: int, row: dict[str, Any]) -> dict[str, Any]:
+    def _rank_generators(self) -> list[Tensor] | None:
+        """Every rank's generator state (a collective: all ranks call it), None in one process."""
+        if not self.config.dist.distributed:
+            return None
+        return all_gather_tensor(self.generator.get_state(), self.config.dist)
+
+    def _payload(self, epoch: int, row: dict[str, Any],
+                 rank_generators: list[Tensor] | None) -> dict[str, Any]:
         return {
             "epoch": epoch,
             "config": self.resolved_config,
@@ -218,6 +263,7 @@ class Trainer:
             "best": {"value": self.best_value, "epoch": self.best_epoch},
             "metrics": row,
             "step": self.global_step,
+            "rank_generators": rank_generators,
         }
 
     def _restore(self, path: Path) -> None:
@@ -231,7 +277,7 @@ class Trainer:
                 raise CheckpointError(f"{path}: no state for module {name!r}")
             module.load_state_dict(payload["modules"][name])
         self.optimizer.load_state_dict(payload["optimizer"])
-        self.generator.set_state(payload["generator"])
+        self._restore_generator(payload, path)
         torch.set_rng_state(payload["torch_rng"])
         self.start_epoch = int(payload["epoch"])
         self.best_value = float(payload["best"]["value"])
@@ -240,6 +286,20 @@ class Trainer:
         if self.config.write_outputs:
             self.metrics.load(self.start_epoch)
         self.log(f"resumed from {path} after epoch {self.start_epoch}")
+
+    def _restore_generator(self, payload: dict[str, Any], path: Path) -> None:
+        rank = self.config.dist.rank
+        saved = payload.get("rank_generators")
+        if rank == 0:
+            self.generator.set_state(payload["generator"])
+        elif saved is not None and rank < len(saved):
+            self.generator.set_state(saved[rank])
+        else:
+            # the run had fewer processes: a fresh stream of this rank's own, not rank 0's
+            start = int(payload["epoch"])
+            self.generator.manual_seed(rank_seed(self.config.seed, rank, start))
+            self.log(f"rank {rank}: {path} holds no generator state of this rank; "
+                     f"drawing a fresh stream from (seed, rank, epoch {start})")
 
     # -- loop -----------------------------------------------------------------------------
     def fit(self, resume: bool = False) -> TrainResult:
@@ -272,14 +332,15 @@ class Trainer:
             row = self._run_epoch(epoch)
             value = row[self.config.selection_metric]
             score = self.config.selection.score(float(value))
+            states = self._rank_generators()
             if score < self.best_value:
                 self.best_value, self.best_epoch = score, epoch
                 if writes:
-                    save_checkpoint(out / BEST_NAME, self._payload(epoch, row))
+                    save_checkpoint(out / BEST_NAME, self._payload(epoch, row, states))
             row["best_epoch"] = self.best_epoch
             if writes:
                 self.metrics.append(row)
-                save_checkpoint(last, self._payload(epoch, row))
+                save_checkpoint(last, self._payload(epoch, row, states))
             else:
                 self.metrics.rows.append(row)
             shown = ", ".join(
@@ -343,6 +404,8 @@ class Trainer:
             row["step"] = self.global_step
         row.update({f"train_{k}": v / max(n_batches, 1) for k, v in sums.items()})
         row.update({f"val_{k}": float(v) for k, v in val.items()})
+        if self.config.skipped_samples is not None:
+            row["skipped_samples"] = int(self.config.skipped_samples())
         row["train_s"] = round(train_s, 3)
         row["val_s"] = round(time.perf_counter() - start - train_s, 3)
         if self.config.selection_metric not in row:

@@ -200,7 +200,7 @@ def train_womd_biaser(
                              RoleAssignment.STORED, cfg.seed, shuffle=False, drop_last=False)
     val = DeviceBatches(val_stream, ctx.device, cfg.val_max_batches)
 
-    generator = seeded_setup(cfg.seed, preset.torch_threads)
+    generator = seeded_setup(cfg.seed, preset.torch_threads, ctx.rank)
     biaser = WomdBiasedEncoder(preset.model, cfg.condition_on_ego_plan).to(ctx.device)
     if ctx.is_main:
         count = sum(p.numel() for p in biaser.parameters())
@@ -220,7 +220,8 @@ def train_womd_biaser(
         train_batches=train_batches, num_batches=train.steps_per_epoch(), val_batches=val,
         train_costs=train_costs, val_costs=val_costs, val_seed=cfg.seed + VAL_SEED_OFFSET)
     metric = "val_" + BiaserSelection(cfg.selection).metric
-    trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", RUN_FIELDS), progress, ctx)
+    trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", RUN_FIELDS), progress, ctx,
+                                 train)
     resolved = biaser_resolved_config(preset, cost, cvae_config, cvae_path, checksum, data,
                                       val_data, ctx.world_size)
     quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs

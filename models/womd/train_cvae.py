@@ -272,8 +272,12 @@ def make_streams(preset: WomdPreset, batch_size: int, seed: int, train_data: Dat
 
 
 def trainer_config(preset_section: Any, out_dir: Path, metric: str, resumable: tuple[str, ...],
-                   progress: bool, ctx: DistContext) -> TrainerConfig:
-    """Build the generic loop's settings shared by both WOMD phases."""
+                   progress: bool, ctx: DistContext, train: ShardStream | None = None
+                   ) -> TrainerConfig:
+    """Build the generic loop's settings shared by both WOMD phases.
+
+    ``train``, the training stream, gives the samples every epoch leaves out (metrics rows).
+    """
     return TrainerConfig(
         out_dir=out_dir, epochs=preset_section.epochs, seed=preset_section.seed,
         selection_metric=metric, selection=Selection.MIN, resumable_fields=resumable,
@@ -281,7 +285,8 @@ def trainer_config(preset_section: Any, out_dir: Path, metric: str, resumable: t
         lr_schedule=LRSchedule(preset_section.lr_schedule),
         lr_min_factor=preset_section.lr_min_factor, stop_on_nonfinite_loss=True,
         loss_is_finite=lambda loss: all_ranks_finite(loss, ctx),
-        write_outputs=ctx.is_main, record_steps=True,
+        write_outputs=ctx.is_main, record_steps=True, dist=ctx,
+        skipped_samples=None if train is None else train.skipped_samples,
     )
 
 
@@ -312,12 +317,12 @@ def train_womd_cvae(
     train, val = make_streams(preset, rank_batch_size(cfg.batch_size, ctx, "cvae.batch_size"),
                               cfg.seed, data, val_data, ctx)
     require_full_batch(train, cfg.batch_size, "cvae.batch_size", ctx)
-    generator = seeded_setup(cfg.seed, preset.torch_threads)
+    generator = seeded_setup(cfg.seed, preset.torch_threads, ctx.rank)
     task = WomdCVAETask(preset, train, val, ctx)
     if ctx.is_main:
         print(f"CVAE {format_part_sizes(task.cvae.part_sizes())}", file=sys.stderr, flush=True)
     trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_min_fde_{cfg.val_samples}",
-                                 ("cvae.epochs", RUN_FIELDS), progress, ctx)
+                                 ("cvae.epochs", RUN_FIELDS), progress, ctx, train)
     resolved = cvae_resolved_config(preset, cost, data, val_data, ctx.world_size)
     quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs
     return Trainer(trainer_cfg, task, resolved, generator, log=quiet).fit(resume=resume)

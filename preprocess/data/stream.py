@@ -1,20 +1,23 @@
 """Streaming training batches over sample shards, split by rank and DataLoader worker.
 
-The data is cut into *units* (one Parquet row group, or a row range of one when there are
-fewer row groups than readers). Every epoch the units are permuted with ``(seed, epoch)`` and
-dealt to the ``world_size x max(num_workers, 1)`` readers, each unit to the reader holding the
-fewest rows so far, so the split is balanced and every rank computes the same split from the
-footers alone. A reader streams its units through a shuffle buffer of ``shuffle_buffer``
-samples (each buffered sample is a copy, so memory is bounded by the buffer plus one row group
-whatever the dataset size), assigns roles (seeded, per reader and epoch) and yields batches of
-``batch_size``. The same seed and epoch give the same batches, run after run. Each batch
-carries the global index of its samples (position in the sorted shards), the key of per-sample
-caches such as Algorithm 1's K1 costs; with ``fixed_roles`` a RANDOM role assignment is drawn
-once per sample (seed and index) instead of per epoch, so such a cache stays valid.
+The data is cut into *units* (one Parquet row group, or a row range of one). Every epoch the
+units are permuted with ``(seed, epoch)``, laid end to end and cut into the row quotas of the
+``world_size x max(num_workers, 1)`` readers (:func:`reader_quotas`; a unit that straddles a
+cut is split there), so every rank computes the same split from the footers alone. The ranks'
+shares differ by at most one sample, and within a rank every reader but the last holds whole
+batches, so an epoch of full batches leaves out at most one batch per rank
+(:meth:`ShardStream.skipped_samples`). A reader streams its units through a shuffle buffer of
+``shuffle_buffer`` samples (each buffered sample is a copy, so memory is bounded by the buffer
+plus one row group whatever the dataset size), assigns roles (seeded, per reader and epoch)
+and yields batches of ``batch_size``. The same seed and epoch give the same batches, run
+after run. Each batch carries the global index of its samples (position in the sorted
+shards), the key of per-sample caches such as Algorithm 1's K1 costs; with ``fixed_roles``
+a RANDOM role assignment is drawn once per sample (seed and index) instead of per epoch, so
+such a cache stays valid.
 
 Every rank must take the same number of optimiser steps under DistributedDataParallel:
-:meth:`ShardStream.steps_per_epoch` is the smallest number of full batches any rank's readers
-hold, and :func:`stream_batches` stops there.
+:meth:`ShardStream.steps_per_epoch` is the smallest number of batches any rank's readers hold,
+and :func:`stream_batches` stops there.
 """
 
 from __future__ import annotations
@@ -130,21 +133,64 @@ def _halves(unit: StreamUnit) -> list[StreamUnit]:
             StreamUnit(unit.path, unit.row_group, mid, unit.stop, unit.first_index + half)]
 
 
-def deal_units(units: Sequence[StreamUnit], readers: int, seed: int, epoch: int,
-               shuffle: bool) -> list[list[StreamUnit]]:
-    """Deal units to readers: seeded permutation per epoch, each to the least-loaded reader.
+def reader_quotas(total: int, world_size: int, readers_per_rank: int,
+                  batch_size: int) -> list[int]:
+    """Rows of each reader, rank by rank (reader ``rank * readers_per_rank + worker``).
+
+    The ranks' shares differ by at most one sample (the first ``total % world_size`` ranks
+    hold one more). Within a rank the full batches are spread over its readers as evenly as
+    possible and the rank's remainder (fewer rows than a batch) goes to its last reader, so
+    the rank yields ``share // batch_size`` full batches whatever its number of readers.
 
     Returns:
-        ``readers`` lists of units (their concatenation is a permutation of ``units``).
+        ``world_size * readers_per_rank`` row counts summing to ``total``.
     """
+    quotas: list[int] = []
+    for rank in range(world_size):
+        share = total // world_size + (1 if rank < total % world_size else 0)
+        batches = share // batch_size
+        rank_quotas = [(batches // readers_per_rank + (1 if w < batches % readers_per_rank
+                                                       else 0)) * batch_size
+                       for w in range(readers_per_rank)]
+        rank_quotas[-1] += share - sum(rank_quotas)
+        quotas += rank_quotas
+    return quotas
+
+
+def deal_units(units: Sequence[StreamUnit], quotas: Sequence[int], seed: int, epoch: int,
+               shuffle: bool) -> list[list[StreamUnit]]:
+    """Deal units to readers: seeded permutation per epoch, laid end to end, cut at the quotas.
+
+    Args:
+        units: every unit of the data.
+        quotas: rows of each reader (:func:`reader_quotas`); they must sum to the units' rows.
+        seed: with ``epoch``, seeds the permutation.
+        epoch: epoch number.
+        shuffle: permute the units (else keep their order).
+
+    Returns:
+        One list of units per quota, holding exactly that many rows (a unit crossing a cut is
+        split into two row ranges); together they cover every row once.
+    """
+    if sum(quotas) != sum(u.num_rows for u in units):
+        raise ValueError(f"quotas sum to {sum(quotas)} rows, the units hold "
+                         f"{sum(u.num_rows for u in units)}")
     order = (np.random.default_rng([seed, epoch]).permutation(len(units)) if shuffle
              else np.arange(len(units)))
-    parts: list[list[StreamUnit]] = [[] for _ in range(readers)]
-    loads = [0] * readers
+    parts: list[list[StreamUnit]] = [[] for _ in quotas]
+    reader, room = 0, (quotas[0] if quotas else 0)
     for i in order:
-        target = int(np.argmin(loads))
-        parts[target].append(units[int(i)])
-        loads[target] += units[int(i)].num_rows
+        unit = units[int(i)]
+        while unit.num_rows:
+            while room == 0:
+                reader += 1
+                room = quotas[reader]
+            take = min(room, unit.num_rows)
+            parts[reader].append(StreamUnit(unit.path, unit.row_group, unit.start,
+                                            unit.start + take, unit.first_index))
+            room -= take
+            unit = StreamUnit(unit.path, unit.row_group, unit.start + take, unit.stop,
+                              unit.first_index + take)
     return parts
 
 
@@ -196,7 +242,7 @@ class ShardStream(torch.utils.data.IterableDataset):
         self.drop_last = drop_last
         self.fixed_roles = fixed_roles
         self.epoch = 0
-        self.units = list_units(source, min_units=self.readers_total)
+        self.units = list_units(source)
 
     @property
     def readers_per_rank(self) -> int:
@@ -217,9 +263,14 @@ class ShardStream(torch.utils.data.IterableDataset):
         """Choose the epoch (the split, the order and the role swaps depend on it)."""
         self.epoch = epoch
 
+    def reader_quotas(self) -> list[int]:
+        """Rows of every reader (the same each epoch; :func:`reader_quotas`)."""
+        return reader_quotas(self.num_samples, self.world_size, self.readers_per_rank,
+                             self.batch_size)
+
     def reader_units(self, reader: int) -> list[StreamUnit]:
         """Units of global reader ``reader`` (rank * readers_per_rank + worker) this epoch."""
-        return deal_units(self.units, self.readers_total, self.seed, self.epoch,
+        return deal_units(self.units, self.reader_quotas(), self.seed, self.epoch,
                           self.shuffle)[reader]
 
     def _reader_batches(self, rows: int) -> int:
@@ -227,13 +278,25 @@ class ShardStream(torch.utils.data.IterableDataset):
 
     def steps_per_epoch(self) -> int:
         """Batches every rank yields this epoch (the minimum over ranks; equal under DDP)."""
-        parts = deal_units(self.units, self.readers_total, self.seed, self.epoch, self.shuffle)
-        per_rank = []
-        for rank in range(self.world_size):
-            readers = parts[rank * self.readers_per_rank:(rank + 1) * self.readers_per_rank]
-            per_rank.append(sum(self._reader_batches(sum(u.num_rows for u in r))
-                                for r in readers))
-        return min(per_rank)
+        quotas = self.reader_quotas()
+        k = self.readers_per_rank
+        return min(sum(self._reader_batches(rows) for rows in quotas[r * k:(r + 1) * k])
+                   for r in range(self.world_size))
+
+    def skipped_samples(self) -> int:
+        """Count the samples (all ranks) that an epoch of :meth:`steps_per_epoch` steps leaves out.
+
+        With ``drop_last``: the data less ``world_size x steps x batch_size``, at most one batch
+        per rank. Without it, the rows of the ranks that hold more batches than the steps
+        beyond those steps (exact with one reader per rank, whose partial batch comes last).
+        """
+        steps = self.steps_per_epoch()
+        if self.drop_last:
+            return self.num_samples - self.world_size * steps * self.batch_size
+        quotas = self.reader_quotas()
+        k = self.readers_per_rank
+        return sum(max(0, sum(quotas[r * k:(r + 1) * k]) - steps * self.batch_size)
+                   for r in range(self.world_size))
 
     def __iter__(self) -> Iterator[IndexedBatch]:
         """Batches of the calling reader (DataLoader worker, or the main process)."""

@@ -109,8 +109,8 @@ def test_two_gloo_processes_match_one_process(womd_shards: Path, tmp_path: Path)
         assert got["checksum"] == pytest.approx(single_sum, rel=1e-5)
     assert single_losses[0] != single_losses[-1]  # the parameters did move
     # train_womd_cvae under DDP: both ranks took the same number of steps, the smaller
-    # rank's share (shards of 9, 9 and 3 samples dealt 9 | 9 + 3, one sample per rank per
-    # step: 9), and rank 0 wrote the folder
-    assert {(tmp_path / f"rank{r}.steps").read_text() for r in range(2)} == {"9"}
+    # rank's share (21 samples dealt 11 | 10, one sample per rank per step: 10), and rank 0
+    # wrote the folder
+    assert {(tmp_path / f"rank{r}.steps").read_text() for r in range(2)} == {"10"}
     assert {p.name for p in (tmp_path / "run").iterdir()} >= {"last.pt", "best.pt",
                                                               "config.json", "metrics.jsonl"}
