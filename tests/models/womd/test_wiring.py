@@ -25,7 +25,13 @@ from models.womd.config import DT_S, FUTURE_STEPS, PAST_STEPS, WomdModelConfig
 from models.womd.context_gating import MultiContextGating
 from models.womd.cvae import WomdCVAE
 from models.womd.encoders import SceneEncoder, SceneEncoding
-from models.womd.features import AGENT_STEP_FEATURES, CHUNK_FEATURES, POINT_FEATURES, SceneInputs
+from models.womd.features import (
+    AGENT_STEP_FEATURES,
+    CHUNK_FEATURES,
+    POINT_FEATURES,
+    SceneInputs,
+    scene_inputs,
+)
 from models.womd.scene_cost import WOMD_COST_DEFAULTS, forecast_costs, womd_cost_config
 from preprocess.data.loader import TorchSampleBatch, load_samples
 
@@ -84,14 +90,25 @@ def test_padding_map_chunks_leave_the_scene_encoding_unchanged() -> None:
     assert float((encoder(moved).features - base.features).detach().abs().max()) > 1e-4
 
 
+def _rows(batch: TorchSampleBatch, rows: Tensor) -> TorchSampleBatch:
+    return dataclasses.replace(batch, **{
+        f.name: (getattr(batch, f.name)[rows] if isinstance(getattr(batch, f.name), Tensor)
+                 else [getattr(batch, f.name)[int(i)] for i in rows])
+        for f in dataclasses.fields(batch)})
+
+
 def test_padding_map_chunks_of_a_loader_batch_leave_the_cvae_encoding_unchanged(
     batch: TorchSampleBatch,
 ) -> None:
+    """A scene's real chunks alone, and with the loader's padding slots plus more garbage."""
     torch.manual_seed(0)
     cvae = WomdCVAE(MODEL).eval()
-    m = batch.map_points.shape[1]
-    real = dataclasses.replace(cvae.config, max_map_chunks=m)
-    wide = dataclasses.replace(cvae.config, max_map_chunks=m + 3)
+    real = batch.map_valid.any(-1)  # (B, M) the loader puts the real chunks first
+    counts = real.sum(-1)
+    assert bool((real == (torch.arange(real.shape[1]) < counts[:, None])).all())
+    n_real = int(counts.min())
+    assert n_real < real.shape[1]  # the fixtures do have padding slots
+    scenes = _rows(batch, torch.nonzero(counts == n_real)[:, 0])
     gen = torch.Generator().manual_seed(2)
 
     def pad(x: Tensor, fill: float | None) -> Tensor:
@@ -101,13 +118,33 @@ def test_padding_map_chunks_of_a_loader_batch_leave_the_cvae_encoding_unchanged(
         return torch.cat([x, extra], 1)
 
     padded = dataclasses.replace(
-        batch, map_points=pad(batch.map_points, None),
-        map_valid=pad(batch.map_valid, False), map_types=pad(batch.map_types, -1),
-        map_feature_ids=pad(batch.map_feature_ids, -1), map_tl_state=pad(batch.map_tl_state, -1))
-    cvae.config = real
-    base = cvae.encode(batch).features
-    cvae.config = wide
-    torch.testing.assert_close(cvae.encode(padded).features, base, rtol=0, atol=1e-6)
+        scenes, map_points=pad(scenes.map_points, None),
+        map_valid=pad(scenes.map_valid, False), map_types=pad(scenes.map_types, -1),
+        map_feature_ids=pad(scenes.map_feature_ids, -1),
+        map_tl_state=pad(scenes.map_tl_state, -1))
+    with torch.no_grad():
+        cvae.config = dataclasses.replace(MODEL, max_map_chunks=n_real)
+        base = cvae.encode(scenes).features
+        cvae.config = dataclasses.replace(MODEL, max_map_chunks=padded.map_points.shape[1])
+        torch.testing.assert_close(cvae.encode(padded).features, base, rtol=0, atol=1e-6)
+        # and the real chunks matter: keeping only the first few changes the encoding
+        cvae.config = dataclasses.replace(MODEL, max_map_chunks=2)
+        assert not torch.allclose(cvae.encode(scenes).features, base, atol=1e-6)
+
+
+def test_scene_inputs_mark_exactly_the_padding_chunks_and_points(
+    batch: TorchSampleBatch,
+) -> None:
+    """The masks the encoder pools with: a chunk is real when one of its points is valid."""
+    inputs = scene_inputs(batch, dataclasses.replace(MODEL, max_map_chunks=128))
+    point_valid = batch.map_valid.bool()
+    assert bool((~point_valid.any(-1)).any())  # the fixtures do hold padding slots
+    assert torch.equal(inputs.map_point_valid, point_valid)
+    assert torch.equal(inputs.map_mask, point_valid.any(-1))
+    # invalid points carry no coordinates (only their zero validity feature)
+    assert bool((inputs.map_points[~point_valid] == 0).all())
+    agent_valid = batch.agent_valid[:, :MODEL.max_agents, :PAST_STEPS].bool()
+    assert torch.equal(inputs.agent_mask, agent_valid.any(-1))
 
 
 def _block_by_block(stack: MultiContextGating, agents: Tensor, mask: Tensor,
