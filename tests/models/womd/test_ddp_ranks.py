@@ -7,7 +7,7 @@ processes on the CPU draw, together, what one process drawing the global batch d
 distribution, halves uncorrelated, not copies); a resumed run continues every rank's own
 stream; and the WOMD family under the CLI on the fixtures: different draws per rank, only rank
 0 prints ``best epoch``, and an epoch of 2 ranks x 1 sample leaves out 1 sample of 21 (10
-steps per rank), not 3 (9 steps).
+steps per rank), not 3 (9 steps), in both phases (CVAE, then the biased encoder).
 """
 
 from __future__ import annotations
@@ -166,24 +166,38 @@ def _cli_worker(rank: int, port: int, shards: str, out: str) -> None:
     _join_group(rank, port)
     from typer.testing import CliRunner
 
+    import models.algorithm1
     from models.womd.train_cvae import ElboLoss
     from rapcli.main import app
 
-    probes: list[list[float]] = []
-    forward = ElboLoss.forward
+    probes: dict[str, list[list[float]]] = {"cvae": [], "biaser": []}
 
-    def spy(self: ElboLoss, batch: Any, generator: torch.Generator | None) -> Any:
+    def probe(phase: str, generator: torch.Generator | None) -> None:
         assert generator is not None
-        probe = torch.Generator().set_state(generator.get_state())
-        probes.append(torch.randn(16, generator=probe).tolist())  # the step's stream, untouched
+        copy = torch.Generator().set_state(generator.get_state())
+        probes[phase].append(torch.randn(16, generator=copy).tolist())  # stream left untouched
+
+    forward, step = ElboLoss.forward, models.algorithm1.algorithm1_step
+
+    def elbo_spy(self: ElboLoss, batch: Any, generator: torch.Generator | None) -> Any:
+        probe("cvae", generator)
         return forward(self, batch, generator)
 
-    ElboLoss.forward = spy  # type: ignore[method-assign]
-    result = CliRunner().invoke(app, ["train", "cvae", "--preset", "womd-tiny", "--data", shards,
-                                      "--val-data", shards, "--out", str(Path(out, "run")),
-                                      "--epochs", "1", "--no-progress"])
+    def step_spy(*args: Any) -> Any:
+        probe("biaser", args[-1])
+        return step(*args)
+
+    ElboLoss.forward = elbo_spy  # type: ignore[method-assign]
+    models.algorithm1.algorithm1_step = step_spy  # type: ignore[assignment]
+    common = ["--preset", "womd-tiny", "--data", shards, "--val-data", shards, "--epochs", "1",
+              "--no-progress"]
+    cvae = CliRunner().invoke(app, ["train", "cvae", "--out", str(Path(out, "run")), *common])
+    torch.distributed.barrier()
+    biaser = CliRunner().invoke(app, ["train", "biaser", "--cvae", str(Path(out, "run")),
+                                      "--out", str(Path(out, "biaser")), *common])
     Path(out, f"rank{rank}.json").write_text(json.dumps(
-        {"exit": result.exit_code, "stdout": result.stdout, "probes": probes}))
+        {"exit": [cvae.exit_code, biaser.exit_code], "stdout": [cvae.stdout, biaser.stdout],
+         "probes": probes}))
     torch.distributed.destroy_process_group()
 
 
@@ -193,13 +207,16 @@ def test_womd_training_under_two_ranks_draws_per_rank_prints_once_and_loses_one_
 ) -> None:
     _spawn(_cli_worker, str(womd_shards), str(tmp_path))
     ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in range(2)]
-    assert [r["exit"] for r in ranks] == [0, 0], [r["stdout"] for r in ranks]
-    # 21 samples dealt 11 | 10, one sample per rank per step (global batch 2): 10 steps each
-    assert len(ranks[0]["probes"]) == len(ranks[1]["probes"]) == 10
-    assert all(a != b for a, b in zip(ranks[0]["probes"], ranks[1]["probes"], strict=True))
-    # rank 0 alone prints the summary, after it wrote the checkpoint it names
-    assert "best epoch 1" in ranks[0]["stdout"]
-    assert "best epoch" not in ranks[1]["stdout"]
-    assert (tmp_path / "run" / "best.pt").is_file()
-    row = json.loads((tmp_path / "run" / "metrics.jsonl").read_text().splitlines()[-1])
-    assert row["step"] == 10 and row["skipped_samples"] == 1
+    assert [r["exit"] for r in ranks] == [[0, 0], [0, 0]], [r["stdout"] for r in ranks]
+    for k, (phase, folder) in enumerate([("cvae", "run"), ("biaser", "biaser")]):
+        first, second = (r["probes"][phase] for r in ranks)
+        # 21 samples dealt 11 | 10, one sample per rank per step (global batch 2): 10 steps
+        assert len(first) == len(second) == 10, phase
+        # each rank draws its own noise (and sigmas, latents) at every step
+        assert all(a != b for a, b in zip(first, second, strict=True)), phase
+        # rank 0 alone prints the summary, after it wrote the checkpoint it names
+        assert "best epoch 1" in ranks[0]["stdout"][k]
+        assert "best epoch" not in ranks[1]["stdout"][k]
+        assert (tmp_path / folder / "best.pt").is_file()
+        row = json.loads((tmp_path / folder / "metrics.jsonl").read_text().splitlines()[-1])
+        assert row["step"] == 10 and row["skipped_samples"] == 1, phase
