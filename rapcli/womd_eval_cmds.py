@@ -31,7 +31,7 @@ FuturesOpt = Annotated[
 DeviceOpt = Annotated[str | None, typer.Option(help="cpu, cuda, cuda:1... (default: CUDA when "
                                                     "available).", callback=torch_device)]
 MAX_FORECAST_SAMPLES = 65536
-"""Largest --samples of one scene's forecast (65536 x 80 steps x 2 floats: 42 MB)."""
+"""Largest --samples of one scene's forecast (65536 x 80 steps x 2 float64: 84 MB)."""
 SeedOpt = Annotated[int, typer.Option(help="Seed of the latent samples.")]
 
 
