@@ -228,7 +228,7 @@ def test_a_biaser_of_another_code_version_is_named_as_the_biaser(
     cvae, biaser = trained_pair
     other = tmp_path / "biaser"
     shutil.copytree(biaser, other)
-    payload = torch.load(other / "best.pt", weights_only=False)
+    payload = torch.load(other / "best.pt", weights_only=True)
     payload["config"]["biaser"]["a_later_option"] = 1.0  # written by a newer version
     torch.save(payload, other / "best.pt")
     with pytest.raises(CheckpointError, match=rf"--biaser {other}: .*best.pt: biaser: "
