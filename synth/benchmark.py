@@ -132,7 +132,7 @@ def constant_velocity_fde(shards: Path, raw: Path) -> dict[str, dict[str, float]
     """FDE at 8 s of the constant-velocity baseline per family (mean and standard error).
 
     Samples whose predicted agent is invalid at the last future step are skipped and counted
-    (WOMD's rule, DESIGN.md section 3); none are in synth-v1, whose pair is valid throughout.
+    (WOMD's rule, docs/sources.md section 3); none are in synth-v1, whose pair is valid throughout.
     """
     from models.baselines import constant_velocity_batch
     from preprocess.data.loader import iter_batches

@@ -12,7 +12,7 @@ import numpy as np
 from preprocess.womd.scenario import WOMD_DT_S, MapType, ObjectType, Scenario
 
 VEHICLE_ACCEL_RANGE_MPS2: Final[tuple[float, float]] = (-8.0, 4.0)
-"""Accelerations a vehicle's positions may show (DESIGN.md section 3b: emergency braking)."""
+"""Accelerations a vehicle's positions may show (docs/sources.md section 1c: emergency braking)."""
 MAX_LATERAL_ACCEL_MPS2: Final[float] = 4.0
 """Yaw rate x speed a car can hold (tyres give about 0.8 g; the generator caps curves at
 2.5 m/s^2)."""

@@ -7,7 +7,7 @@ out with numpy instead: every ObjectState and MapPoint has a fixed layout, so wh
 of them are written at once. The output is tested to equal the reference encoder's byte for
 byte (tests/synth/test_generate.py), so readers see no difference at all.
 
-Wire facts (proto2, DESIGN.md section 4; deterministic serialisation orders fields by
+Wire facts (proto2, docs/sources.md section 2; deterministic serialisation orders fields by
 number): a MapPoint with x, y, z set is 27 bytes (three tagged doubles); a valid ObjectState
 carries all ten fields (59 bytes), an invalid one only its non-zero fields and `valid: false`.
 """

@@ -8,10 +8,10 @@ path with the same arc-length coordinate) and a stop position its front must not
 (a red light, a stop sign, a yield line before a conflict point); the simulator does the rest.
 
 Longitudinal model: the intelligent driver model (Treiber et al. 2000) with the parameter
-ranges of docs/synth.md (DESIGN.md section 3b: time headway about 1.5 s, minimum gap about 2 m,
+ranges of docs/synth.md (docs/sources.md 1b: time headway about 1.5 s, minimum gap about 2 m,
 maximum acceleration 1-2 m/s^2, comfortable deceleration 1.5-2 m/s^2), the desired speed
 capped by a curve-speed profile (lateral acceleration at most `A_LAT_MAX_MPS2`), the command
-clipped to [-8, 4] m/s^2 (emergency braking, DESIGN.md section 3b) and its rate of change to
+clipped to [-8, 4] m/s^2 (emergency braking, docs/sources.md section 1c) and its rate of change to
 the jerk limits below.
 """
 
@@ -26,7 +26,7 @@ from synth.paths import Path
 
 DT_S: Final[float] = 0.1
 A_MIN_MPS2: Final[float] = -8.0
-"""Emergency braking (DESIGN.md section 3b)."""
+"""Emergency braking (docs/sources.md section 1c)."""
 A_MAX_MPS2: Final[float] = 4.0
 JERK_UP_MPS3: Final[float] = 3.0
 """Rate limit on increasing acceleration (comfortable, smooth pull-away)."""

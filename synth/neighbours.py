@@ -103,7 +103,7 @@ def queue_behind(
 def walker(
     rng: np.random.Generator, path: Path, s0_m: float, speed_mps: float | None = None
 ) -> AgentSpec:
-    """Make a walker along `path` (0.9-1.8 m/s, DESIGN.md section 3b) who stops at its end."""
+    """Make a walker along `path` (0.9-1.8 m/s, docs/sources.md section 1d) who stops at its end."""
     v = float(rng.uniform(0.9, 1.8)) if speed_mps is None else speed_mps
     size = (PEDESTRIAN_SIZE[0], PEDESTRIAN_SIZE[1], round(float(rng.uniform(1.55, 1.9)), 2))
     return AgentSpec(

@@ -15,7 +15,7 @@ from synth.motion import DT_S, Controls, SimState
 from synth.paths import Path, crossing
 from synth.scene import CURRENT
 
-# Gap acceptance (DESIGN.md section 3b): HCM base critical headways, two-way stop control.
+# Gap acceptance (docs/sources.md section 1a): HCM base critical headways, two-way stop control.
 HCM_LEFT_FROM_MAJOR_S: Final[float] = 4.1
 HCM_THROUGH_FROM_MINOR_S: Final[float] = 6.5
 HCM_FOLLOW_UP_S: Final[float] = 2.2

@@ -42,7 +42,7 @@ from synth.paths import Path
 CURRENT: Final[int] = WOMD_CURRENT_INDEX
 STEPS: Final[int] = WOMD_NUM_STEPS
 
-# Box sizes (length, width, height), metres, and IDM constants per kind (DESIGN.md section 3b).
+# Box sizes (length, width, height), metres, and IDM constants per kind (docs/sources.md 1b).
 CAR_SIZE: Final[tuple[float, float, float]] = (4.6, 1.9, 1.6)
 CYCLIST_SIZE: Final[tuple[float, float, float]] = (1.8, 0.7, 1.7)
 PEDESTRIAN_SIZE: Final[tuple[float, float, float]] = (0.6, 0.6, 1.75)
@@ -59,7 +59,7 @@ class Idm:
 
 
 def driver_idm(rng: np.random.Generator) -> Idm:
-    """Draw a driver's IDM constants, drawn within DESIGN.md section 3b's ranges."""
+    """Draw a driver's IDM constants, drawn within docs/sources.md section 1b's ranges."""
     return Idm(
         a_max_mps2=float(rng.uniform(1.0, 2.0)),
         b_comf_mps2=float(rng.uniform(1.5, 2.0)),

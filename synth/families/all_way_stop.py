@@ -11,7 +11,7 @@ left (it has the right of way on a tie), -1 otherwise:
 P(first) = logistic((t_e - t_p) / 0.7 s + 0.5 r): first come, first served, with a spread
 and the right-before-left rule on near ties. Whoever goes first leaves after a full stop of
 0.5-1.5 s; the other waits until it has cleared the conflict point, then after a follow-up
-gap of 1-2 s (DESIGN.md section 3b's follow-up headway is 2-3.5 s for a moving stream).
+gap of 1-2 s (docs/sources.md section 1a: the follow-up headway is 2-3.5 s for a moving stream).
 """
 
 from __future__ import annotations

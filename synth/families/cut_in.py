@@ -7,7 +7,7 @@ beside it, a little ahead, behind a slower car of its own.
 Decision at the current step, with the lag gap time tau = (gap between the predicted agent's
 rear and the ego's front) / ego speed and the incentive dv = own speed - own leader's speed:
 P(cut in) = logistic((tau - 0.8 s) / 0.4 s + (dv - 1 m/s) / 1.5 m/s). 0.8 s is about half the
-IDM time headway (1.5 s, DESIGN.md section 3b): drivers accept short lag gaps behind them when
+IDM time headway (1.5 s, docs/sources.md section 1b): drivers accept short lag gaps behind them when
 the lane they leave is slow. "cut in": after 0.3-1.2 s the agent changes lane over 3-5 s and the
 ego follows it once it is a third of the way across; "stay": it keeps its lane behind its leader.
 """

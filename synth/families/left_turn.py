@@ -7,7 +7,7 @@ south and waits at its stop line; the ego comes from the north, straight on.
 
 Decision at the current step, with h = the ego's time to the conflict point at its current
 speed: P(go) = logistic((h - 4.1 s) / 0.6 s), 4.1 s being the HCM base critical headway of a
-left turn from the major street (DESIGN.md section 3b), except that P(go) = 0 when the ego
+left turn from the major street (docs/sources.md section 1a), except that P(go) = 0 when the ego
 could not stop in time: when, at its current speed v and after the longest reaction time of
 the turner (1.0 s), the ego's front would be d m before its hold point with v^2 / (2 d) above
 4 m/s^2 (or d <= 0). A turner does not go in front of a car that cannot stop for it; the rule

@@ -15,7 +15,7 @@ leg) or left (west leg); the pedestrian walks along the leg's sidewalk on the si
 ego's exit lanes to the kerb of that leg's crosswalk, to cross the leg.
 
 Each pedestrian is a slow (0.9-1.1 m/s) or a fast (1.6-2.0 m/s) walker, with equal odds
-(DESIGN.md section 3b: slow walkers about 0.9 m/s, hurried 1.8-2 m/s); it shows in the past
+(docs/sources.md section 1d: slow walkers about 0.9 m/s, hurried 1.8-2 m/s); it shows in the past
 only while they walk up to the kerb. Decision at the current step, with h = the ego's time to
 the crosswalk at its current speed and t_c = (c + 0.8 m) / walking speed + 2 s, c the distance
 from the kerb to the far side of the ego's lane (the lane width on the straight road and after
