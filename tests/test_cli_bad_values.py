@@ -1,4 +1,4 @@
-"""Every wrong command-line value ends in one line naming the option, exit code 2 (issue 6, 3).
+"""Every wrong command-line value ends in one line naming the option, exit code 2.
 
 The first tests walk the whole command tree of the app, so commands added later are covered
 without editing this file: `--help` works, an unknown option and a value of the wrong type
@@ -83,7 +83,7 @@ def _assert_clean_usage_error(result: Any, *needles: str) -> None:
 
 
 def test_the_walk_sees_every_command() -> None:
-    assert len(LEAVES) >= 19  # the 19 of this writing; other helpers add more
+    assert len(LEAVES) >= 19  # the 19 of this writing; new commands add more
     assert {"preprocess", "inspect", "plan", "train cvae", "sim generate"} <= set(IDS)
 
 

@@ -1,4 +1,4 @@
-"""Benchmark of issue 9, item 5: the time of a sigma-slider move beside one forecast call.
+"""Benchmark of the viewer: the time of a sigma-slider move beside one forecast call.
 
 A slider move is what the server does between the browser's request and its reply: the
 tab's callback (biased samples, their costs, the CEM plan for the didactic tab, the blitted

@@ -4,7 +4,7 @@ Figures are built with `matplotlib.figure.Figure` and their own Agg canvas, not 
 server answers callbacks from worker threads, and pyplot's global figure manager is not
 thread-safe.
 
-A slider move must redraw in well under a second (issue 9, item 5), and most of a matplotlib
+A slider move must redraw in well under a second (docs/viewer.md), and most of a matplotlib
 draw is the static part (axes, ticks, labels, the map). `BlitFigure` draws the static part
 once, keeps its pixels, and on each update pastes them back and draws only the artists that
 changed (the classic matplotlib blitting recipe, on the Agg canvas).

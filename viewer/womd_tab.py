@@ -11,7 +11,7 @@ section 4), and with `--futures` the true CVaR: that of the costs of the scene's
 futures (`rap synth generate --resample K`). The role toggle swaps which agent of the pair is
 predicted (`preprocess.data.loader.RoleAssignment`).
 
-Speed (issue 9, item 5): the model is loaded once; a scene's batch, its encoded context and the
+Speed (docs/viewer.md): the model is loaded once; a scene's batch, its encoded context and the
 reference costs are cached per (shard, sample, roles), so a sigma or samples slider move costs
 one biased sampling call plus the drawing.
 """

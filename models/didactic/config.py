@@ -204,7 +204,7 @@ class BiaserTrainConfig:
             (default: the per-scene |risk error(4)| averaged over scenes and ``val_sigmas``,
             dominated by the sampling noise of 4 samples) or "max_abs_mean_error" (the largest
             |mean risk error(4)| over ``val_sigmas``: the quantity of Table 3's risk error
-            column and of issue 3's bound).
+            column and of its target bound).
         latent_sampling: how the K1 unbiased and K2 biased latents are drawn in training:
             "rqmc" (randomised Sobol points: lower variance of r and r_hat, which the
             asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"

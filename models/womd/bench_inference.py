@@ -1,6 +1,6 @@
 """Inference benchmark of a trained WOMD forecaster: latency per number of samples, peak memory.
 
-The design goal (issue 8, docs/design.md section 5): the scene context is encoded once per scene,
+The design goal (docs/design.md section 5): the scene context is encoded once per scene,
 so drawing 16 samples should cost at most 1.5x drawing one. The benchmark times a whole
 forecast call (encode the scene + draw S samples) at batch 1 for each S, prints the ratio to
 the one-sample call of the same run, and measures the peak memory of a 20-sample call:

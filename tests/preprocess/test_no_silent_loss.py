@@ -1,4 +1,4 @@
-"""Preprocessing never loses or mixes data silently (issue 6, item 1).
+"""Preprocessing never loses or mixes data silently.
 
 Each test names the case it guards against; each asserts the message a user sees and that
 nothing else was lost.

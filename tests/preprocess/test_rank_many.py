@@ -1,7 +1,7 @@
 """The batched rankings and lookups of the sample builder against their references.
 
 `nearest_from_distance2_many` and `NeighbourScene.rank_many` rank all samples of a scenario
-at once (issue 6, preprocessing speed); the per-row functions are the reference. Distances
+at once (preprocessing speed); the per-row functions are the reference. Distances
 are drawn on a 0.1 m grid so that many ties at the ranking resolution occur, and the
 tie-break by index is exercised.
 """

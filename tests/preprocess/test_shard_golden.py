@@ -1,6 +1,6 @@
 """Golden values: digests of the arrays of the committed fixtures' shards, both pair modes.
 
-The pinned digests were produced by the code before the speed work of issue 6 (commit
+The pinned digests were produced by the code before the preprocessing speed work (commit
 262ef05), so every optimisation since must leave the output bit for bit as it was. To
 regenerate after a change meant to alter the output, run the procedure in
 tests/preprocess/shard_digest.py and say why in the commit. Float columns are pinned bit

@@ -263,7 +263,7 @@ REAL_DIGESTS = {
     ("sdc", "tf_example_interactive.tfrecord"): (8, "ef209d587091e664"),
 }
 """(samples, digest of the shard's arrays) per pair mode and file, as the code before the
-speed work of issue 6 (262ef05) wrote them: the optimised pipeline must match bit for bit.
+preprocessing speed work (262ef05) wrote them: the optimised pipeline must match bit for bit.
 These are our own output, not an outside answer; regenerate as tests/preprocess/shard_digest.py
 says, and only for a change meant to alter the output."""
 

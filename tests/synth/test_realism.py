@@ -1,4 +1,4 @@
-"""Realism of generated scenes, per family (issue 7 item 4).
+"""Realism of generated scenes, per family.
 
 Vectorised checks from `synth.checks`; no family is meant to end in a near miss, so no box
 overlap is allowed anywhere. Re-simulated futures: decision frequencies within the 99 %

@@ -96,7 +96,7 @@ def test_sigma_move_reuses_the_context_and_changes_the_image(sources: ViewerSour
     stub = StubForecaster()
     viewer = WomdViewer(sources, stub)
     images = [viewer.render(WomdRequest(SHARD, 0, sigma=s)).image_rgb for s in (0.0, 1.0, 1.0)]
-    assert stub.encode_calls == 1  # one context per scene (issue 9, item 5)
+    assert stub.encode_calls == 1  # one context per scene (docs/viewer.md, Responsiveness)
     assert not np.array_equal(images[0], images[1])
     assert np.array_equal(images[1], images[2])  # seeded: same request, same picture
     viewer.render(WomdRequest(SHARD, 0, swapped=True))
