@@ -5,13 +5,18 @@ the final `os.replace` is atomic on POSIX) and renamed over the target only once
 A reader therefore sees the old file or the new one, never a half-written one; a crash or an
 exception leaves the old file untouched and removes the temporary. Leftover temporaries of a
 killed process match `TEMP_GLOB` and can be swept by the next run (`remove_stale_temporaries`).
+Temporary names carry a tag of the host that writes them, so that processes on several hosts
+writing into one shared folder (`rap preprocess --shard i/n`) never sweep each other's work.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
+import socket
+import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,12 +24,17 @@ from typing import Any, Final
 
 TEMP_SUFFIX: Final[str] = ".tmp"
 TEMP_GLOB: Final[str] = ".*.tmp"
+HOST_TAG: Final[str] = hashlib.blake2b(socket.gethostname().encode(), digest_size=3).hexdigest()
+"""Six hex digits naming this host in temporary names (a pid means nothing on another host)."""
+FOREIGN_TEMP_MAX_AGE_S: Final[float] = 24 * 3600.0
+"""A temporary of another host untouched for this long is taken as left by a dead process."""
 
 
 def temp_path_for(path: str | Path) -> Path:
-    """Return a unique hidden temporary name beside `path` (pid and random tag in it)."""
+    """Return a unique hidden temporary name beside `path` (pid, host tag and random tag in it)."""
     final = Path(path)
-    return final.with_name(f".{final.name}.{os.getpid()}.{uuid.uuid4().hex[:8]}{TEMP_SUFFIX}")
+    tag = f"{HOST_TAG}-{uuid.uuid4().hex[:8]}"
+    return final.with_name(f".{final.name}.{os.getpid()}.{tag}{TEMP_SUFFIX}")
 
 
 @contextlib.contextmanager
@@ -74,21 +84,33 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
     """Remove temporaries left in `folder` by processes that no longer run.
 
     A temporary whose embedded pid is a live process is kept (another writer may be busy).
+    One written on another host (its host tag differs) is kept unless it has not been
+    modified for `FOREIGN_TEMP_MAX_AGE_S`: this host cannot tell whether its writer lives.
 
     Returns:
         The removed paths.
     """
     removed: list[Path] = []
     for tmp in Path(folder).glob(TEMP_GLOB):
-        parts = tmp.name.rsplit(".", 3)  # [".name", pid, tag, "tmp"]
+        parts = tmp.name.rsplit(".", 3)  # [".name", pid, "host-random" or "random", "tmp"]
         pid = int(parts[1]) if len(parts) == 4 and parts[1].isdigit() else None
-        if pid is not None and pid != os.getpid() and _alive(pid):
-            continue
-        if pid == os.getpid():
+        host = parts[2].split("-")[0] if len(parts) == 4 and "-" in parts[2] else HOST_TAG
+        if host != HOST_TAG:
+            if not _untouched_for(tmp, FOREIGN_TEMP_MAX_AGE_S):
+                continue
+        elif pid is not None and (pid == os.getpid() or _alive(pid)):
             continue
         tmp.unlink(missing_ok=True)
         removed.append(tmp)
     return removed
+
+
+def _untouched_for(path: Path, seconds: float) -> bool:
+    """Whether `path` was last modified more than `seconds` ago (False when it is gone)."""
+    try:
+        return time.time() - path.stat().st_mtime > seconds
+    except OSError:
+        return False
 
 
 def _alive(pid: int) -> bool:
