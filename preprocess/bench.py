@@ -2,8 +2,10 @@
 
 End-to-end preprocessing (`process_file`: read, CRC check, decode with every check, select,
 build, write, rename, manifest part) and a plain protobuf parse of the same records are
-measured in the same run, with the bytes written per sample. Their ratio is the goal of
-docs/preprocess.md ("Where the time goes"): at most 5x.
+measured in the same run, with the bytes written per sample. The goals of docs/preprocess.md
+("Benchmark"), each printed with whether this run meets it: at most 15 ms per scenario per
+core end to end; end to end at most 8x the parse with `--pairs sdc` and at most 5x with
+interactive pairs (`RATIO_GOALS`); at most 100 KB per sample.
 
 Every figure is the CPU time of this process (`time.process_time`), best of `repeats` runs:
 the machines this runs on are shared, and CPU time is disturbed less by other processes than
@@ -24,14 +26,24 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import pyarrow.parquet as pq
 
-from preprocess.config import PreprocessConfig
+from preprocess.config import PairMode, PreprocessConfig
 from preprocess.pipeline import expand_inputs, process_file
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+MS_PER_SCENARIO_GOAL: Final[float] = 15.0
+"""End-to-end CPU ms per scenario on one core, at most."""
+RATIO_GOALS: Final[dict[PairMode, float]] = {PairMode.SDC: 8.0, PairMode.INTERACTIVE: 5.0}
+"""End-to-end time over the plain protobuf parse, at most, per pair mode (pure Python/numpy)."""
+KB_PER_SAMPLE_GOAL: Final[float] = 100.0
+"""Shard bytes per sample on disk, at most (KB = 1000 bytes)."""
+WOMD_TRAINING_SCENARIOS: Final[int] = 486_995
+"""Scenarios of WOMD v1.x's training split (docs/sources.md section 2)."""
+EXTRAPOLATION_CORES: Final[int] = 16
 
 
 def default_inputs() -> list[Path]:
@@ -235,6 +247,65 @@ class BenchTotals:
         return self.end_to_end_ms / self.parse_ms if self.parse_ms else float("nan")
 
 
+@dataclass(frozen=True)
+class GoalCheck:
+    """One goal of the benchmark against this run's figure."""
+
+    name: str
+    value: float
+    bound: float
+    unit: str
+
+    @property
+    def met(self) -> bool:
+        """The figure is at most the bound (a NaN figure meets nothing)."""
+        return self.value <= self.bound
+
+    def line(self) -> str:
+        """`name: value unit (goal <= bound unit): met|NOT met`."""
+        verdict = "met" if self.met else "NOT met"
+        return (
+            f"{self.name}: {self.value:.2f}{self.unit} (goal <= {self.bound:g}{self.unit}): "
+            f"{verdict}"
+        )
+
+
+def check_goals(
+    totals: BenchTotals, pairs: PairMode, kb_per_sample: float | None
+) -> list[GoalCheck]:
+    """Check the goals that apply to a run with `pairs` against this run's figures.
+
+    Args:
+        totals: record-weighted figures over the benchmarked files.
+        pairs: the run's pair mode; picks the ratio bound of `RATIO_GOALS`.
+        kb_per_sample: shard KB per sample on disk, None when no file yielded a sample.
+    """
+    checks = [
+        GoalCheck("end to end per scenario, one core", totals.end_to_end_ms,
+                  MS_PER_SCENARIO_GOAL, " ms"),
+        GoalCheck(f"end to end / parse, --pairs {pairs.value}", totals.ratio,
+                  RATIO_GOALS[pairs], "x"),
+    ]  # fmt: skip
+    if kb_per_sample is not None:
+        checks.append(GoalCheck("shard size per sample", kb_per_sample, KB_PER_SAMPLE_GOAL, " KB"))
+    return checks
+
+
+def extrapolated_hours(
+    ms_per_scenario: float,
+    scenarios: int = WOMD_TRAINING_SCENARIOS,
+    cores: int = EXTRAPOLATION_CORES,
+) -> float:
+    """Hours for `scenarios` at `ms_per_scenario` CPU each, spread evenly over `cores`.
+
+    Assumes the per-core figure holds on every core (one `--workers` process per core, no
+    I/O wait): a lower bound on the wall time of a real run.
+    """
+    if cores < 1:
+        raise ValueError(f"cores must be >= 1, got {cores}")
+    return ms_per_scenario * scenarios / cores / 3.6e6
+
+
 def bench_totals(results: Sequence[FileBench]) -> BenchTotals:
     """Record-weighted parse-only and end-to-end times over the files."""
     recs = sum(r.records for r in results)
@@ -292,12 +363,23 @@ def render_bench(results: list[FileBench], console: Any = None) -> None:
     console.print(
         f"--pairs {pairs}, all files: {totals.scenarios} scenarios timed; parse-only "
         f"{totals.parse_ms:.2f} ms/scenario, end-to-end {totals.end_to_end_ms:.2f} ms/scenario, "
-        f"ratio {totals.ratio:.1f}x (goals: <= 15 ms, <= 5x); load average {load} on "
-        f"{os.cpu_count()} CPUs"
+        f"ratio {totals.ratio:.1f}x; load average {load} on {os.cpu_count()} CPUs"
     )
     console.print(
         f"sizes over {samples} distinct samples: {shard / max(samples, 1) / 1e3:.1f} KB/sample "
-        f"on disk, {data / max(samples, 1) / 1e3:.1f} KB/sample in row groups (goal <= 100 KB)"
+        f"on disk, {data / max(samples, 1) / 1e3:.1f} KB/sample in row groups"
+    )
+    bounds = ", ".join(f"<= {b:g}x with --pairs {m.value}" for m, b in RATIO_GOALS.items())
+    console.print(f"ratio goals: {bounds}")
+    mode = PairMode(pairs) if pairs else PairMode.INTERACTIVE
+    kb = shard / samples / 1e3 if samples else None
+    for check in check_goals(totals, mode, kb):
+        console.print(f"goal {check.line()}")
+    hours = extrapolated_hours(totals.end_to_end_ms)
+    console.print(
+        f"at this rate WOMD's {WOMD_TRAINING_SCENARIOS:,} training scenarios take "
+        f"{hours * EXTRAPOLATION_CORES:.2f} CPU hours: {60 * hours:.1f} min on "
+        f"{EXTRAPOLATION_CORES} cores (per-core rate held, no I/O wait)"
     )
     spread = [statistics.median(r.end_to_end_runs_ms) for r in results]
     console.print(f"median end-to-end per file (ms/scenario): {[round(s, 2) for s in spread]}")
