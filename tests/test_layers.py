@@ -7,26 +7,40 @@ package to show that the checker does fail.
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
 import sys
 import textwrap
 from pathlib import Path
 
 import pytest
-from importlinter import cli as importlinter_cli  # the dev extra pins it: fail, never skip
 
 tomllib = pytest.importorskip("tomllib")  # Python 3.11+
 
 REPO = Path(__file__).resolve().parents[1]
+# In a child process: import-linter's output and its stream handling stay out of pytest's
+# capture (run in-process after tests/preprocess/test_womd_real.py, it wrote to a closed stream).
+_LINT = (
+    "import sys; from importlinter.cli import lint_imports; "
+    "sys.exit(lint_imports(config_filename=sys.argv[1], no_cache=True))"
+)
 
 
-def test_import_contracts_hold(capsys: pytest.CaptureFixture[str]) -> None:
-    code = importlinter_cli.lint_imports(
-        config_filename=str(REPO / "pyproject.toml"), no_cache=True
-    )
-    out = capsys.readouterr().out
-    assert code == 0, out
-    assert "3 kept, 0 broken" in out
+def _lint(config: Path, cwd: Path, extra_path: Path | None = None) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        str(p) for p in (extra_path, REPO) if p is not None
+    )}  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", _LINT, str(config)], cwd=cwd, env=env, capture_output=True,
+        text=True, timeout=300,
+    )  # fmt: skip
+
+
+def test_import_contracts_hold() -> None:
+    run = _lint(REPO / "pyproject.toml", REPO)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "3 kept, 0 broken" in run.stdout
 
 
 def test_design_table_packages_are_all_in_the_contract() -> None:
@@ -42,9 +56,7 @@ def test_design_table_packages_are_all_in_the_contract() -> None:
     assert in_layers == set(config["root_packages"])
 
 
-def test_an_upward_import_breaks_the_contract(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
-) -> None:
+def test_an_upward_import_breaks_the_contract(tmp_path: Path) -> None:
     for name, body in {
         "toyhigh": "",
         "toylow": "def f():\n    from toyhigh import thing  # lazy, still counted\n",
@@ -66,11 +78,6 @@ def test_an_upward_import_breaks_the_contract(
             """
         )
     )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.chdir(tmp_path)
-    for mod in [m for m in sys.modules if m.startswith("toy")]:
-        monkeypatch.delitem(sys.modules, mod)
-    code = importlinter_cli.lint_imports(config_filename=str(config), no_cache=True)
-    out = capsys.readouterr().out
-    assert code != 0
-    assert "toylow -> toyhigh" in out
+    run = _lint(config, tmp_path, extra_path=tmp_path)
+    assert run.returncode != 0
+    assert "toylow -> toyhigh" in run.stdout, run.stdout + run.stderr
