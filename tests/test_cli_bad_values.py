@@ -83,7 +83,7 @@ def _assert_clean_usage_error(result: Any, *needles: str) -> None:
 
 
 def test_the_walk_sees_every_command() -> None:
-    assert len(LEAVES) >= 19  # the 19 of this writing; other helpers add more
+    assert len(LEAVES) >= 19  # the 19 of this writing; new commands add more
     assert {"preprocess", "inspect", "plan", "train cvae", "sim generate"} <= set(IDS)
 
 
