@@ -16,6 +16,7 @@ Everything is batched over episodes (B) and candidates (K) with torch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from enum import Enum
 from typing import Any
@@ -124,6 +125,50 @@ class PlanResult:
     velocities_mps: Tensor
     predictions_m: Tensor
     objective: Tensor
+
+
+ScoreFn = Callable[[int, Tensor, Tensor], Tensor]
+"""score(iteration, current mean (B, T, D), candidate controls (B, K, T, D)) -> (B, K)."""
+
+
+def cem_search(
+    score: ScoreFn,
+    mean: Tensor,
+    std: Tensor,
+    config: CEMConfig,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Run the CEM iterations, for any control dimension D and any objective.
+
+    Each iteration draws `num_control_samples` candidates around the mean, keeps the
+    `num_elites` with the lowest score and moves mean and std towards the elites'
+    (new = (1 - smoothing) elite + smoothing old).
+
+    Args:
+        score: objective of the candidates (see `ScoreFn`).
+        mean: (B, T, D) initial mean controls.
+        std: (B, T, D) initial standard deviations.
+        config: sample counts, iterations, smoothing.
+        generator: torch generator of the candidates.
+
+    Returns:
+        (B, T, D) the final mean.
+    """
+    cfg = config
+    b, steps, dim = mean.shape
+    batch_idx = torch.arange(b).unsqueeze(-1)
+    for iteration in range(cfg.num_iterations):
+        noise = torch.randn(
+            b, cfg.num_control_samples, steps, dim, generator=generator, dtype=mean.dtype
+        )
+        controls = mean.unsqueeze(1) + std.unsqueeze(1) * noise  # (B, K, T, D)
+        scores = score(iteration, mean, controls)
+        elite_idx = torch.topk(scores, cfg.num_elites, dim=1, largest=False).indices
+        elites = controls[batch_idx, elite_idx]  # (B, E, T, D)
+        elite_std = elites.std(dim=1) if cfg.num_elites > 1 else torch.zeros_like(mean)
+        mean = (1 - cfg.smoothing) * elites.mean(dim=1) + cfg.smoothing * mean
+        std = (1 - cfg.smoothing) * elite_std + cfg.smoothing * std
+    return mean
 
 
 class CEMPlanner:
@@ -247,34 +292,35 @@ class CEMPlanner:
         predictions, agent_vel = self._predict(
             predictor, agent_past_m, robot_past_m, pos0, vel0, mean, n_samples, predictor_sigma
         )
-        batch_idx = torch.arange(b).unsqueeze(-1)
-        for iteration in range(cfg.num_iterations):
+        state = {"predictions": predictions, "agent_vel": agent_vel}
+
+        def score(iteration: int, mean_now: Tensor, controls: Tensor) -> Tensor:
             if cfg.resample_predictions and iteration > 0:
-                predictions, agent_vel = self._predict(
+                state["predictions"], state["agent_vel"] = self._predict(
                     predictor,
                     agent_past_m,
                     robot_past_m,
                     pos0,
                     vel0,
-                    mean,
+                    mean_now,
                     n_samples,
                     predictor_sigma,
                 )
-            noise = torch.randn(
-                b, cfg.num_control_samples, steps, 2, generator=generator, dtype=mean.dtype
-            )
-            controls = mean.unsqueeze(1) + std.unsqueeze(1) * noise  # (B, K, T, 2)
             positions, velocities = rollout(
                 pos0.unsqueeze(1), vel0.unsqueeze(1), controls, cfg.dt_s
             )
-            scores = self.objective(
-                positions, velocities, reference_m, predictions, agent_vel, kind, planner_sigma
+            return self.objective(
+                positions,
+                velocities,
+                reference_m,
+                state["predictions"],
+                state["agent_vel"],
+                kind,
+                planner_sigma,
             )
-            elite_idx = torch.topk(scores, cfg.num_elites, dim=1, largest=False).indices
-            elites = controls[batch_idx, elite_idx]  # (B, E, T, 2)
-            elite_std = elites.std(dim=1) if cfg.num_elites > 1 else torch.zeros_like(mean)
-            mean = (1 - cfg.smoothing) * elites.mean(dim=1) + cfg.smoothing * mean
-            std = (1 - cfg.smoothing) * elite_std + cfg.smoothing * std
+
+        mean = cem_search(score, mean, std, cfg, generator)
+        predictions, agent_vel = state["predictions"], state["agent_vel"]
         positions, velocities = rollout(pos0, vel0, mean, cfg.dt_s)
         final = self.objective(
             positions.unsqueeze(1),

@@ -17,3 +17,10 @@ class RowSet(str, Enum):
     SWEEP = "sweep"  # cost vs number of samples (figure), CVAE / RAP
     ORACLE_SWEEP = "oracle-sweep"  # cost vs number of samples with the oracles
     NONE = "none"  # only the --row rows
+
+
+class LoopRowSet(str, Enum):
+    """Named sets of rows for `rap plan-closed-loop`."""
+
+    TABLE = "table"  # unbiased risk-neutral / CVaR, RAP, oracle, route; nominal and shifted
+    NONE = "none"  # only the --row rows

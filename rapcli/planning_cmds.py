@@ -178,6 +178,155 @@ def plan(
         raise _library_error(None, exc) from None
 
 
+def _parse_loop_row(text: str) -> Any:
+    from planning.closed_loop.episode import LoopRow
+
+    return LoopRow.parse(text)
+
+
+def _families(value: list[str] | None) -> list[str] | None:
+    """Check family names against synth's (one line naming --families, exit 2)."""
+    if value is None:
+        return value
+    from synth.families import FAMILIES
+
+    for name in value:
+        if name not in FAMILIES:
+            raise typer.BadParameter(
+                f"unknown family {name!r}; known: {', '.join(FAMILIES)}"
+            )
+    return value
+
+
+def _synth_dir(value: Path | None) -> Path | None:
+    """Check a `rap synth generate` folder (it holds synth_config.json)."""
+    if value is None:
+        return value
+    if not value.is_dir():
+        raise typer.BadParameter(f"{value}: no such folder")
+    if not (value / "synth_config.json").is_file():
+        raise typer.BadParameter(
+            f"{value}: not a `rap synth generate` folder (no synth_config.json)"
+        )
+    return value
+
+
+@app.command("plan-closed-loop")
+def plan_closed_loop(
+    scenes: Annotated[
+        Path | None,
+        typer.Option(
+            help="A `rap synth generate` folder (synth_config.json, futures.parquet for the "
+            "oracle rows); its first scenes are the episodes. Default: scenes of --seed.",
+            callback=_synth_dir,
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Synth seed of the scenes without --scenes.")] = 0,
+    start: Annotated[
+        int, typer.Option(help="First scene index without --scenes.", min=0)
+    ] = 20_000,
+    episodes: Annotated[
+        int, typer.Option(help="Episodes per row (the families mixed).", min=1)
+    ] = 500,
+    families: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--families", help="Only scenes of these families (repeat; default: all).",
+            callback=_families,
+        ),
+    ] = None,
+    cvae: Annotated[
+        Path | None,
+        typer.Option(help="Trained WOMD CVAE folder (cvae / rap rows).", callback=validate.run_dir),
+    ] = None,
+    biaser: Annotated[
+        Path | None,
+        typer.Option(help="Trained WOMD biaser folder (rap rows).", callback=validate.run_dir),
+    ] = None,
+    futures: Annotated[
+        Path | None,
+        typer.Option(
+            help="futures.parquet of the scenes for the oracle rows (default: --scenes').",
+            callback=validate.in_file,
+        ),
+    ] = None,
+    rows: Annotated[
+        str,
+        typer.Option(
+            help="table (unbiased risk-neutral and CVaR, RAP, oracle, route; nominal and "
+            "shifted) or none (only --row).",
+            callback=validate.enum_values("planning.modes:LoopRowSet"),
+        ),
+    ] = "table",
+    row: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--row",
+            help="Extra row 'predictor,samples,planner,sigma,behaviour', e.g. "
+            "'rap,1,risk-neutral,0.95,shifted' (predictor cvae, rap, oracle, route; "
+            "behaviour nominal or shifted).",
+            callback=validate.parse_with(_parse_loop_row),
+        ),
+    ] = None,
+    sigma: Annotated[
+        float, typer.Option(help="Risk level of the table's rows.", min=0.0, max=1.0)
+    ] = 0.95,
+    samples: Annotated[
+        list[int] | None,
+        typer.Option("--samples", help="Sample counts of the table's rows (default 1, 16).",
+                     callback=validate.positive),
+    ] = None,
+    batch: Annotated[int, typer.Option(help="Episodes run in lockstep.", min=1)] = 16,
+    replan_every: Annotated[
+        int, typer.Option(help="Steps (0.1 s) driven between two solves.", min=1)
+    ] = 5,
+    regap: Annotated[
+        bool, typer.Option(help="Waiting agents re-check the gap at every replanning step.")
+    ] = True,
+    plan_seed: Annotated[int, typer.Option(help="Seed of the planner and the latents.")] = 0,
+    out: Annotated[
+        Path, typer.Option(help="Output folder.", callback=validate.out_dir)
+    ] = Path("runs/closed-loop"),
+    name: Annotated[str, typer.Option(help="File stem of the outputs.")] = "closed-loop",
+    threads: Annotated[int, typer.Option(help="Torch CPU threads.", min=1)] = 1,
+    figure: Annotated[bool, typer.Option(help="Write the episode figure.")] = True,
+    progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+) -> None:
+    """Closed-loop planning on synth scenes: Table 1's rows with reacting humans, 95% CIs."""
+    from models.training.checkpoint import CheckpointError
+    from planning.closed_loop.episode import ClosedLoopConfig
+    from planning.closed_loop.run import ClosedLoopRun, run_closed_loop
+    from planning.closed_loop.table import (
+        default_rows,
+        episodes_from_folder,
+        episodes_from_seed,
+    )
+
+    if biaser is not None and cvae is None:
+        raise typer.BadParameter("a biaser needs its CVAE: give --cvae too",
+                                 param_hint="--biaser")  # fmt: skip
+    selected = default_rows(sigma, samples or [1, 16]) if rows == "table" else []
+    selected += [_parse_loop_row(r) for r in row or []]
+    if not selected:
+        raise typer.BadParameter("no rows: use --rows table or give --row", param_hint="--rows")
+    try:
+        if scenes is not None:
+            chosen = episodes_from_folder(scenes, episodes, families)
+        else:
+            chosen = episodes_from_seed(seed, start, episodes, families)
+        run = ClosedLoopRun(
+            selected, chosen,
+            ClosedLoopConfig(replan_every_steps=replan_every, regap=regap, batch_scenes=batch,
+                             seed=plan_seed),
+            out, name, cvae, biaser, futures, threads, figure,
+        )  # fmt: skip
+        run_closed_loop(run, progress=progress)
+    except CheckpointError as exc:
+        raise _library_error(None, exc) from None
+    except ValueError as exc:  # unknown family, missing futures, rows without a forecaster
+        raise _library_error(None, exc) from None
+
+
 @bench_app.command("planner")
 def bench_planner(
     samples: Annotated[

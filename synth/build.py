@@ -70,6 +70,7 @@ class GeneratedScene:
     plan: ScenePlan
     rollouts: SceneRollouts
     track_ids: np.ndarray  # (A,) track ID of each plan agent
+    placement: Placement | None = None  # the layout frame's world placement
 
 
 def family_of(index: int, families: Sequence[str]) -> str:
@@ -146,7 +147,7 @@ def _finish(
             decisions=rolls.resampled.decision.astype(np.int8),
             futures_xy_m=placement.to_world(local),
         )
-    return GeneratedScene(scenario, label, futures, plan, rolls, ids)
+    return GeneratedScene(scenario, label, futures, plan, rolls, ids, placement)
 
 
 def _label(

@@ -218,6 +218,33 @@ def draw_gap_decision(
     state.mem["clear_t"] = np.full(b, np.inf)
 
 
+def regap(
+    state: SimState,
+    rng: np.random.Generator,
+    p_go: float,
+    now_s: float,
+    react_s: tuple[float, float],
+) -> np.ndarray:
+    """Let a waiting agent that chose to yield check the gap again (closed-loop stepping).
+
+    Where mem "decision" is yield (0) and the agent is not released yet, draw go with
+    probability `p_go` (the family's stated probability for the situation now); an agent that
+    goes now leaves a U(`react_s`) reaction time after `now_s` (the state `release_after_gap`
+    reads). The recorded scenes never call it: their decision is drawn once.
+
+    Returns:
+        (B,) True where the decision turned to go.
+    """
+    mem = state.mem
+    waiting = (mem["decision"] == 0) & ~mem["released"]
+    u = rng.random(state.batch)
+    react = rng.uniform(react_s[0], react_s[1], state.batch)
+    flip = waiting & (u < p_go)
+    mem["decision"] = np.where(flip, 1, mem["decision"]).astype(np.int8)
+    mem["react_s"] = np.where(flip, now_s - CURRENT * DT_S + react, mem["react_s"])
+    return np.asarray(flip)
+
+
 def release_after_gap(
     state: SimState,
     now_s: float,

@@ -150,8 +150,18 @@ class Controller(Protocol):
         """(O,) stated outcome probabilities, a function of the state at the current step."""
         ...
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
-        """Draw the decision and the future's variation into `state.mem` (B rollouts)."""
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
+        """Draw the decision and the future's variation into `state.mem` (B rollouts).
+
+        `p`, when given, replaces the stated probability of outcome 1 (a behaviour shift);
+        None draws from `probabilities`.
+        """
         ...
 
     def control(self, plan: ScenePlan, t: int, state: SimState, controls: Controls) -> None:
@@ -286,6 +296,29 @@ class _Engine:
             )
         return out
 
+    def base_controls(self, state: SimState, local: Controls) -> None:
+        """Reset the controls of a step: default leaders, end-of-path and static stops."""
+        local.leader[...] = self.leader
+        if self.any_static_hold:
+            held_stop = np.minimum(self.end_stop, self.static_hold)
+            local.stop_front_m[...] = np.where(
+                state.s_m + self.model.half_length_m <= self.static_hold + 0.5,
+                held_stop,
+                self.end_stop,
+            )
+        else:
+            local.stop_front_m[...] = self.end_stop
+
+    def advance(self, state: SimState, local: Controls, glob: Controls, eps: np.ndarray) -> None:
+        """One step of every agent once the controllers have set `local` (scene-local leaders).
+
+        `glob` shares `local`'s stop array; its leaders are set here on the shared agent axis.
+        `eps` (B, A) are the step's noise draws.
+        """
+        glob.leader = np.where(local.leader >= 0, local.leader + self.agent_offset, -1)
+        ar1_noise(state, eps, self.noise_std)
+        idm_step(self.model, self.profile, state, glob)
+
     def run(
         self,
         state: SimState,
@@ -322,23 +355,13 @@ class _Engine:
             cls.group([self.plans[k] for k in ks], [views[k] for k in ks], self.offsets[ks], t0)
             for cls, ks in grouped.items()
         ]
-        half = self.model.half_length_m
-        held_stop = np.minimum(self.end_stop, self.static_hold)
         for t in range(t0, t1):
-            local.leader[...] = self.leader
-            if self.any_static_hold:
-                local.stop_front_m[...] = np.where(
-                    state.s_m + half <= self.static_hold + 0.5, held_stop, self.end_stop
-                )
-            else:
-                local.stop_front_m[...] = self.end_stop
+            self.base_controls(state, local)
             for plan, view, ctl in controlled:
                 plan.controller.control(plan, t, view, ctl)
             for group in groups:
                 group.control(t, state, local)
-            glob.leader = np.where(local.leader >= 0, local.leader + self.agent_offset, -1)
-            ar1_noise(state, eps[t - t0], self.noise_std)
-            idm_step(self.model, self.profile, state, glob)
+            self.advance(state, local, glob, eps[t - t0])
             out.s_m[:, :, t + 1] = state.s_m
             out.v_mps[:, :, t + 1] = state.v_mps
             if any(v.lane_changes for v in views):

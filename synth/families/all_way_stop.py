@@ -74,9 +74,16 @@ class AllWayStopController:
         past_e = roll.s_m[:, self.ego, -1] - self.stop_ego_m
         return (past_p > past_e).astype(np.int8)
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
         """Draw the order, the stop durations and the follow-up gap."""
-        p = self.probabilities(plan, state)[1]
+        if p is None:
+            p = self.probabilities(plan, state)[1]
         b = state.batch
         state.mem["decision"] = (rng.random(b) < p).astype(np.int8)
         state.mem["dwell_s"] = rng.uniform(0.5, 1.5, (b, 2))

@@ -62,9 +62,16 @@ class CutInController:
         """(B,) 1 (cut in) when the agent ends more than half-way into the ego's lane."""
         return (np.abs(roll.d_m[:, self.cutter, -1]) > 0.5 * abs(self.shift_m)).astype(np.int8)
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
         """Draw cut/stay, reaction and lane-change duration; start the lane changes."""
-        p = self.probabilities(plan, state)[1]
+        if p is None:
+            p = self.probabilities(plan, state)[1]
         b = state.batch
         cut = rng.random(b) < p
         state.mem["decision"] = cut.astype(np.int8)

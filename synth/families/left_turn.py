@@ -103,9 +103,16 @@ class LeftTurnController:
         """Return (B,) 1 (go) where the turner reaches the conflict point before the ego."""
         return reaches_first(roll.s_m, self.turner, self.ego, self.conflicts[0])
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
         """Draw go/yield, the reaction time and the future desired speeds."""
-        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], REACT_S)
+        p_go = self.probabilities(plan, state)[1] if p is None else p
+        draw_gap_decision(state, rng, p_go, REACT_S)
         state.mem["all_clear"] = np.zeros(state.batch, dtype=bool)
         redraw_speed(state, rng, [self.turner])
 

@@ -62,9 +62,16 @@ class MergeController:
         """(B,) 1 (ahead) when the merger ends up ahead of the ego."""
         return (roll.s_m[:, self.merger, -1] > roll.s_m[:, self.ego, -1]).astype(np.int8)
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
         """Draw ahead/behind and the merger's new desired speed."""
-        p = self.probabilities(plan, state)[1]
+        if p is None:
+            p = self.probabilities(plan, state)[1]
         b = state.batch
         ahead = rng.random(b) < p
         state.mem["decision"] = ahead.astype(np.int8)

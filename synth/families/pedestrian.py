@@ -61,6 +61,8 @@ from synth.scene import CURRENT, STEPS, AgentSpec, Rollout, ScenePlan
 
 NAME = "pedestrian"
 OUTCOMES = ("wait", "cross")
+REACT_S = (0.3, 1.5)
+"""Reaction time of a pedestrian that steps out (s)."""
 SPREAD_S = 0.8
 SLOW_MPS = (0.9, 1.1)
 FAST_MPS = (1.6, 2.0)
@@ -97,9 +99,16 @@ class PedestrianController:
         """(B,) 1 (cross) when the pedestrian reaches the ego's lane before the ego does."""
         return reaches_first(roll.s_m, self.ped, self.ego, self.conflicts[0])
 
-    def decide(self, plan: ScenePlan, state: SimState, rng: np.random.Generator) -> None:
+    def decide(
+        self,
+        plan: ScenePlan,
+        state: SimState,
+        rng: np.random.Generator,
+        p: float | None = None,
+    ) -> None:
         """Draw cross/wait, the reaction time and the crossing speed."""
-        draw_gap_decision(state, rng, self.probabilities(plan, state)[1], (0.3, 1.5))
+        p_go = self.probabilities(plan, state)[1] if p is None else p
+        draw_gap_decision(state, rng, p_go, REACT_S)
         state.v_des_mps[:, self.ped] = self.walk_mps * rng.uniform(0.9, 1.1, state.batch)
 
     @staticmethod

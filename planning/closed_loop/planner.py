@@ -1,0 +1,306 @@
+"""The CEM planner on a route: a longitudinal plan along the ego's path, batched over scenes.
+
+Control: the ego's acceleration along its path over the horizon (80 steps of 0.1 s), held
+over blocks of `knot_steps` (0.5 s), the speed kept in [0, v_max] (no reversing). Candidate
+plans are drawn and refined by the didactic planner's CEM loop (`planning.cem.cem_search`,
+same settings by default); a plan's positions and velocities come from the path (a table of
+points every 0.5 m, linearly interpolated). Objective of a candidate, over n forecasts Y_i
+of the predicted agent:
+
+    L = R(J(plan, Y)) + sum_m J(plan, c_m) + tracking + comfort
+
+- J: the TTC cost (`riskcore.cost`) with the forecaster's cost settings (WOMD: min relative
+  speed 0.1 m/s, scale 10), per step then mean over the horizon;
+- R: mean over the samples (risk-neutral) or CVaR at sigma (risk-sensitive, `models.risk`);
+- c_m: up to `max_others` other agents within `others_radius_m`, each moving on at its
+  current velocity (no forecaster for them; the route-following baseline ignores them too);
+- tracking: the didactic quadratic cost (`planning.tracking`, q_long 1e-2) against a
+  reference that leaves the current position at the desired speed;
+- comfort: mean squared acceleration and jerk, weighted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from models.risk import compute_risk
+from planning.cem import CEMConfig, PlannerKind, cem_search
+from planning.tracking import tracking_cost
+from riskcore.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
+from synth.paths import Path
+
+CHUNK_ELEMENTS: int = 160_000
+"""Candidate x sample x step elements of one TTC pass (see `RoutePlanner.ttc_costs`)."""
+TABLE_STEP_M: float = 0.5
+"""Spacing of the path tables the candidates are evaluated on."""
+
+
+@dataclass
+class RoutePlannerConfig:
+    """Settings of the route planner (defaults: the didactic CEM's, plus what a road needs).
+
+    Attributes:
+        cem: the CEM settings (100 candidates, 30 elites, 10 iterations, smoothing 0.2, an
+            initial acceleration std of 5 m/s^2; the lateral std and weight are unused).
+        horizon_steps: plan length (80 steps = 8 s).
+        knot_steps: the plan's acceleration is held over blocks of this many steps (5 =
+            0.5 s, the replanning period): CEM searches 16 values instead of 80, so its
+            candidates are smooth enough for a jerk cost to rank them.
+        warm_std_mps2: initial std of a solve warm-started from the previous plan (the
+            first solve of an episode starts from zero acceleration with the CEM's std).
+        accel_min_mps2, accel_max_mps2: bounds on the candidates' accelerations (the synth
+            engine's emergency braking and maximum acceleration).
+        max_speed_mps: speed cap.
+        accel_weight: weight of the mean squared acceleration.
+        jerk_weight: weight of the mean squared jerk.
+        ttc_weight: weight of the TTC terms against tracking and comfort.
+        max_others: other agents costed at constant velocity (0: the predicted one only).
+        others_radius_m: how near (to the ego, now) an agent must be to count.
+        ttc: TTC cost settings (the forecaster's when it has them).
+    """
+
+    cem: CEMConfig = field(default_factory=CEMConfig)
+    horizon_steps: int = 80
+    knot_steps: int = 5
+    warm_std_mps2: float = 1.0
+    accel_min_mps2: float = -8.0
+    accel_max_mps2: float = 4.0
+    max_speed_mps: float = 20.0
+    accel_weight: float = 1e-2
+    jerk_weight: float = 1e-3
+    ttc_weight: float = 10.0
+    max_others: int = 4
+    others_radius_m: float = 40.0
+    ttc: TTCCostConfig = field(
+        default_factory=lambda: TTCCostConfig(min_relative_speed_mps=0.1, scale=10.0)
+    )
+
+    def __post_init__(self) -> None:
+        if isinstance(self.cem, dict):
+            self.cem = CEMConfig(**self.cem)
+        if isinstance(self.ttc, dict):
+            self.ttc = TTCCostConfig(**self.ttc)
+        if self.knot_steps < 1:
+            raise ValueError(f"knot_steps must be >= 1, got {self.knot_steps}")
+        if self.horizon_steps < 2:
+            raise ValueError(f"horizon_steps must be >= 2, got {self.horizon_steps}")
+        if not self.accel_min_mps2 < 0 < self.accel_max_mps2:
+            raise ValueError("accel bounds must satisfy accel_min < 0 < accel_max")
+        if not self.max_speed_mps > 0:
+            raise ValueError(f"max_speed_mps must be > 0, got {self.max_speed_mps}")
+        names = ("accel_weight", "jerk_weight", "others_radius_m", "warm_std_mps2", "ttc_weight")
+        for name in names:
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.max_others < 0:
+            raise ValueError(f"max_others must be >= 0, got {self.max_others}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dictionary."""
+        out = asdict(self)
+        out["cem"] = self.cem.to_dict()
+        out["ttc"] = self.ttc.to_dict()
+        return out
+
+
+@dataclass
+class PathTables:
+    """Each scene's ego path sampled every TABLE_STEP_M from s_lo_m (torch, (S, G, 2))."""
+
+    s_lo_m: Tensor  # (S,)
+    xy_m: Tensor  # (S, G, 2)
+    unit: Tensor  # (S, G, 2)
+
+    @staticmethod
+    def of(paths: list[Path], s_now_m: np.ndarray, span_m: float) -> PathTables:
+        """Tables from 2 m behind each ego to span_m ahead (paths extrapolate at the ends)."""
+        g = int(np.ceil((span_m + 2.0) / TABLE_STEP_M)) + 2
+        lo = np.asarray(s_now_m, dtype=np.float64) - 2.0
+        grid = lo[:, None] + TABLE_STEP_M * np.arange(g)[None]
+        xy = np.stack([p.xy_at(grid[k]) for k, p in enumerate(paths)])
+        head = np.stack([p.heading_at(grid[k]) for k, p in enumerate(paths)])
+        unit = np.stack([np.cos(head), np.sin(head)], axis=-1)
+        return PathTables(
+            torch.from_numpy(lo).float(),
+            torch.from_numpy(xy).float(),
+            torch.from_numpy(unit).float(),
+        )
+
+    def evaluate(self, s_m: Tensor, v_mps: Tensor) -> tuple[Tensor, Tensor]:
+        """Positions and velocities (S, ..., T, 2) at arc lengths / speeds (S, ..., T)."""
+        s, g = s_m.shape[0], self.xy_m.shape[1]
+        lead = s_m.shape[1:]
+        rel = (s_m - self.s_lo_m.view(s, *([1] * len(lead)))) / TABLE_STEP_M
+        rel = rel.clamp(0.0, g - 1.001).reshape(s, -1)
+        i0 = rel.floor()
+        frac = (rel - i0).unsqueeze(-1)
+        flat = (i0.long() + g * torch.arange(s).unsqueeze(-1)).reshape(-1)
+        xy = self.xy_m.reshape(-1, 2)
+        p0 = xy.index_select(0, flat)
+        p1 = xy.index_select(0, flat + 1)
+        u = self.unit.reshape(-1, 2).index_select(0, flat)
+        pos = (p0 + frac.reshape(-1, 1) * (p1 - p0)).reshape(*s_m.shape, 2)
+        vel = (u * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
+        return pos, vel
+
+
+def longitudinal_rollout(
+    s0_m: Tensor, v0_mps: Tensor, accel_mps2: Tensor, dt_s: float, v_max_mps: float
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Arc lengths, speeds and effective accelerations (..., T) from accelerations (..., T).
+
+    Semi-implicit Euler as the synth engine (v += a dt, then s += v dt), the speed clipped to
+    [0, v_max] (the effective acceleration is the speed change over dt).
+    """
+    v = (v0_mps.unsqueeze(-1) + dt_s * torch.cumsum(accel_mps2, dim=-1)).clamp(0.0, v_max_mps)
+    s = s0_m.unsqueeze(-1) + dt_s * torch.cumsum(v, dim=-1)
+    prev = torch.cat([v0_mps.unsqueeze(-1), v[..., :-1]], dim=-1)
+    return s, v, (v - prev) / dt_s
+
+
+@dataclass
+class PlanInputs:
+    """What one replanning step of S scenes gives the planner (layout frame, torch float32).
+
+    Attributes:
+        paths: each scene's ego path tables.
+        s0_m, v0_mps, a0_mps2: (S,) ego state now.
+        v_ref_mps: (S,) desired speed.
+        forecasts_m, forecast_vel_mps: (S, N, T, 2) predicted-agent samples, or None.
+        others_m, others_vel_mps: (S, M, T, 2) constant-velocity others, or None.
+        others_valid: (S, M) bool.
+    """
+
+    paths: PathTables
+    s0_m: Tensor
+    v0_mps: Tensor
+    a0_mps2: Tensor
+    v_ref_mps: Tensor
+    forecasts_m: Tensor | None = None
+    forecast_vel_mps: Tensor | None = None
+    others_m: Tensor | None = None
+    others_vel_mps: Tensor | None = None
+    others_valid: Tensor | None = None
+
+
+class RoutePlanner:
+    """Batched CEM over longitudinal plans (see module docs)."""
+
+    def __init__(self, config: RoutePlannerConfig | None = None) -> None:
+        self.config = config if config is not None else RoutePlannerConfig()
+
+    def reference(self, inputs: PlanInputs) -> Tensor:
+        """(S, T, 2) reference positions: from the ego now, at the desired speed."""
+        cfg = self.config
+        dt = cfg.cem.dt_s
+        steps = torch.arange(1, cfg.horizon_steps + 1, dtype=torch.float32) * dt
+        s_ref = inputs.s0_m[:, None] + inputs.v_ref_mps[:, None] * steps[None]
+        pos, _ = inputs.paths.evaluate(s_ref, inputs.v_ref_mps[:, None].expand_as(s_ref))
+        return pos
+
+    def objective(
+        self,
+        inputs: PlanInputs,
+        accel: Tensor,
+        kind: PlannerKind,
+        sigma: float | None,
+        reference_m: Tensor,
+    ) -> Tensor:
+        """(S, K) objective of candidate accelerations (S, K, T)."""
+        cfg = self.config
+        dt = cfg.cem.dt_s
+        k = accel.shape[1]
+        s, v, a_eff = longitudinal_rollout(
+            inputs.s0_m[:, None].expand(-1, k),
+            inputs.v0_mps[:, None].expand(-1, k),
+            accel,
+            dt,
+            cfg.max_speed_mps,
+        )
+        pos, vel = inputs.paths.evaluate(s, v)  # (S, K, T, 2)
+        total = tracking_cost(
+            pos,
+            reference_m.unsqueeze(1),
+            cfg.cem.tracking_weight_longitudinal,
+            cfg.cem.tracking_weight_lateral,
+            dt,
+        )
+        prev_a = torch.cat([inputs.a0_mps2[:, None, None].expand(-1, k, 1), a_eff[..., :-1]], -1)
+        jerk = (a_eff - prev_a) / dt
+        total = total + cfg.accel_weight * a_eff.square().mean(-1)
+        total = total + cfg.jerk_weight * jerk.square().mean(-1)
+        if inputs.forecasts_m is not None and kind is not PlannerKind.REFERENCE:
+            assert inputs.forecast_vel_mps is not None
+            costs = self.ttc_costs(pos, vel, inputs.forecasts_m, inputs.forecast_vel_mps)
+            if kind is PlannerKind.RISK_SENSITIVE:
+                if sigma is None:
+                    raise ValueError("sigma: the risk-sensitive planner needs a risk level")
+                risk = compute_risk(costs, sigma, cfg.cem.risk_measure)
+            else:
+                risk = costs.mean(-1)
+            total = total + cfg.ttc_weight * risk
+        if inputs.others_m is not None and kind is not PlannerKind.REFERENCE:
+            assert inputs.others_vel_mps is not None and inputs.others_valid is not None
+            costs = self.ttc_costs(pos, vel, inputs.others_m, inputs.others_vel_mps)
+            costs = costs * inputs.others_valid[:, None].float()
+            total = total + cfg.ttc_weight * costs.sum(-1)
+        return total
+
+    def ttc_costs(self, pos: Tensor, vel: Tensor, agent: Tensor, agent_vel: Tensor) -> Tensor:
+        """(S, K, N) TTC costs of candidates (S, K, T, 2) against agents (S, N, T, 2).
+
+        Computed a few scenes at a time: the per-step temporaries of a chunk stay in cache,
+        which measured about 1.7x faster than one (S, K, N, T) pass on this CPU.
+        """
+        s, k, n, t = pos.shape[0], pos.shape[1], agent.shape[1], pos.shape[2]
+        per = max(1, CHUNK_ELEMENTS // max(k * n * t, 1))
+        out = []
+        for lo in range(0, s, per):
+            sl = slice(lo, lo + per)
+            per_step = ttc_cost_per_step(
+                pos[sl].unsqueeze(2),
+                vel[sl].unsqueeze(2),
+                agent[sl].unsqueeze(1),
+                agent_vel[sl].unsqueeze(1),
+                self.config.ttc,
+            )  # (s, K, N, T)
+            out.append(reduce_over_time(per_step, self.config.ttc))
+        return torch.cat(out, 0)
+
+    def solve(
+        self,
+        inputs: PlanInputs,
+        init_accel: Tensor,
+        kind: PlannerKind,
+        sigma: float | None,
+        generator: torch.Generator | None = None,
+        warm: bool = False,
+    ) -> Tensor:
+        """(S, T) optimised accelerations, starting from `init_accel` (S, T).
+
+        `warm`: the initial mean is the previous plan (its std is `warm_std_mps2`).
+        """
+        cfg = self.config
+        kind = PlannerKind(kind)
+        reference = self.reference(inputs)
+        lo, hi = cfg.accel_min_mps2, cfg.accel_max_mps2
+
+        knot = cfg.knot_steps
+        steps = init_accel.shape[-1]
+
+        def expand(knots: Tensor) -> Tensor:
+            return knots.repeat_interleave(knot, dim=-1)[..., :steps].clamp(lo, hi)
+
+        def score(iteration: int, mean: Tensor, controls: Tensor) -> Tensor:
+            return self.objective(inputs, expand(controls[..., 0]), kind, sigma, reference)
+
+        init = init_accel[:, ::knot].unsqueeze(-1)
+        std0 = cfg.cem.accel_std_init_mps2[0] if not warm else cfg.warm_std_mps2
+        std = torch.full_like(init, std0)
+        mean = cem_search(score, init, std, cfg.cem, generator)
+        return expand(mean[..., 0])

@@ -1,0 +1,379 @@
+"""The closed-loop table: rows like the paper's Table 1, run on synth scenes, written out.
+
+`run_closed_loop` runs every row on the same episodes (the first N scenes of a synth folder,
+or of a seed), batch by batch, and writes `<name>.csv / .json / .md / .tex`, the resolved
+configuration with the checkpoints' fingerprints (`<name>.config.json`) and a figure of one
+episode at a few replanning steps (`<name>-episode.png`).
+
+Per row and per family: mean and 95% interval (normal approximation, 1.96 standard errors
+over the episodes) of every metric of `planning.closed_loop.metrics`; the time to clear over
+the episodes with a crossing that the ego cleared, with that count.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from planning.cem import PlannerKind
+from planning.closed_loop.episode import (
+    Behaviour,
+    ClosedLoopConfig,
+    EpisodeResult,
+    LoopPredictor,
+    LoopRow,
+    run_batch,
+)
+from planning.closed_loop.forecast import (
+    ForecastSource,
+    LearnedForecasts,
+    MissingFuturesError,
+    OracleForecasts,
+)
+from planning.closed_loop.scenes import (
+    EpisodeScene,
+    check_families,
+    fresh_streams,
+    load_episode_scenes,
+)
+from rapio.atomic import atomic_write_text
+
+TABLE_SIGMA: Final[float] = 0.95
+"""Risk level of the default rows (the paper's Table 1)."""
+
+
+def default_rows(sigma: float = TABLE_SIGMA, samples: Sequence[int] = (1, 16)) -> list[LoopRow]:
+    """Return the rows, nominal then shifted: CVAE risk-neutral and CVaR, RAP, oracle, route."""
+    rows: list[LoopRow] = []
+    for behaviour in (Behaviour.NOMINAL, Behaviour.SHIFTED):
+        for n in samples:
+            rows.append(LoopRow(LoopPredictor.CVAE, n, PlannerKind.RISK_NEUTRAL, None, behaviour))
+        for n in samples:
+            rows.append(
+                LoopRow(LoopPredictor.CVAE, n, PlannerKind.RISK_SENSITIVE, sigma, behaviour)
+            )
+        for n in samples:
+            rows.append(LoopRow(LoopPredictor.RAP, n, PlannerKind.RISK_NEUTRAL, sigma, behaviour))
+        rows.append(
+            LoopRow(LoopPredictor.ORACLE, max(samples), PlannerKind.RISK_NEUTRAL, None, behaviour)
+        )
+        rows.append(LoopRow(LoopPredictor.ROUTE, 1, PlannerKind.REFERENCE, None, behaviour))
+    return rows
+
+
+class ScenesSourceError(ValueError):
+    """A synth folder that cannot serve the episodes (message names the path)."""
+
+
+@dataclass(frozen=True)
+class EpisodeSet:
+    """Which scenes the episodes are.
+
+    Attributes:
+        seed: the synth seed.
+        indices: scene indices (families cycled as in the generator).
+        families: the generator's family cycle.
+        futures_path: futures.parquet of those scenes, or None.
+        source: where they come from (a folder, or "seed").
+    """
+
+    seed: int
+    indices: tuple[int, ...]
+    families: tuple[str, ...]
+    futures_path: Path | None
+    source: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dictionary."""
+        return {
+            "seed": self.seed,
+            "first_index": self.indices[0] if self.indices else None,
+            "episodes": len(self.indices),
+            "families": list(self.families),
+            "futures": None if self.futures_path is None else str(self.futures_path),
+            "source": self.source,
+        }
+
+
+def episodes_from_folder(
+    folder: Path, episodes: int, families: Sequence[str] | None = None
+) -> EpisodeSet:
+    """Select the first `episodes` scenes of a `rap synth generate` folder (of `families` only).
+
+    Raises:
+        ScenesSourceError: no synth_config.json / scenes.parquet, or too few scenes.
+        UnknownFamilyError: a family synth does not have.
+    """
+    from synth.generate import CONFIG_NAME, FUTURES_NAME
+
+    cfg_path = folder / CONFIG_NAME
+    if not cfg_path.is_file():
+        raise ScenesSourceError(f"--scenes {folder}: no {CONFIG_NAME} (not a `rap synth` folder)")
+    try:
+        cfg = json.loads(cfg_path.read_text())
+        seed, start, count = int(cfg["seed"]), int(cfg["start"]), int(cfg["scenes"])
+        cycle = tuple(str(f) for f in cfg["families"])
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ScenesSourceError(f"--scenes {cfg_path}: unreadable synth config ({exc})") from exc
+    check_families(cycle)
+    wanted = check_families(families) if families else cycle
+    indices = [i for i in range(start, start + count) if cycle[i % len(cycle)] in wanted]
+    if len(indices) < episodes:
+        raise ScenesSourceError(
+            f"--episodes {episodes}: {folder} holds {len(indices)} scenes of the chosen families"
+        )
+    fut = folder / FUTURES_NAME
+    return EpisodeSet(
+        seed, tuple(indices[:episodes]), cycle, fut if fut.is_file() else None, str(folder)
+    )
+
+
+def episodes_from_seed(
+    seed: int, start: int, episodes: int, families: Sequence[str] | None = None
+) -> EpisodeSet:
+    """Scenes start.. of a seed, cycling through `families` (all five by default)."""
+    from synth.families import FAMILIES
+
+    cycle = check_families(families) if families else tuple(FAMILIES)
+    return EpisodeSet(seed, tuple(range(start, start + episodes)), cycle, None, "seed")
+
+
+def _fresh(scene: EpisodeScene, seed: int) -> EpisodeScene:
+    plan, streams = fresh_streams(seed, scene.index, scene.family)
+    return replace(scene, plan=plan, streams=streams)
+
+
+def _stats(values: np.ndarray) -> tuple[float, float, int]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return float("nan"), float("nan"), 0
+    mean = float(v.mean())
+    ci = 1.96 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else float("nan")
+    return mean, ci, int(v.size)
+
+
+METRICS: Final[tuple[str, ...]] = (
+    "collision",
+    "collision_any",
+    "ttc_cost",
+    "min_distance_m",
+    "progress",
+    "time_to_clear_s",
+    "peak_decel_mps2",
+    "peak_jerk_mps3",
+    "plan_time_ms",
+)
+
+
+def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Mean, 95% interval and count of every metric over episodes."""
+    out: dict[str, Any] = {"episodes": len(results)}
+    for name in METRICS:
+        if name == "plan_time_ms":
+            vals = np.array([1e3 * r.plan_time_s for r in results])
+        else:
+            vals = np.array([getattr(r.metrics, name) for r in results], dtype=np.float64)
+        mean, ci, n = _stats(vals)
+        out[name] = mean
+        out[f"{name}_ci95"] = ci
+        if name == "time_to_clear_s":
+            out["cleared"] = n
+    out["regapped"] = int(sum(r.regapped for r in results))
+    return out
+
+
+def summarise_row(row: LoopRow, results: Sequence[EpisodeResult]) -> dict[str, Any]:
+    """Summarise a row, with a per-family breakdown."""
+    s = {**row.to_dict(), "row": row.label(), **summarise(results)}
+    fams: dict[str, list[EpisodeResult]] = {}
+    for r in results:
+        fams.setdefault(r.scene.family, []).append(r)
+    s["families"] = {f: summarise(rs) for f, rs in sorted(fams.items())}
+    return s
+
+
+LearnedFactory = Callable[[float | None], ForecastSource]
+
+
+def _source(
+    row: LoopRow,
+    learned: LearnedFactory | None,
+    oracle: OracleForecasts | None,
+) -> ForecastSource | None:
+    if row.predictor is LoopPredictor.ROUTE:
+        return None
+    if row.predictor is LoopPredictor.ORACLE:
+        if oracle is None:
+            raise MissingFuturesError(
+                f"row {row.label()}: the oracle needs the scenes' futures.parquet "
+                "(a `rap synth generate --resample K` folder as --scenes)"
+            )
+        return oracle
+    if learned is None:
+        raise ValueError(f"row {row.label()}: no trained forecaster given (--cvae / --biaser)")
+    return learned(row.predictor_sigma)
+
+
+def run_rows(
+    rows: Sequence[LoopRow],
+    episodes: EpisodeSet,
+    config: ClosedLoopConfig,
+    learned: LearnedFactory | None,
+    oracle: OracleForecasts | None,
+    on_episodes: Callable[[int], None] | None = None,
+    figure_row: LoopRow | None = None,
+) -> tuple[list[dict[str, Any]], list[EpisodeResult]]:
+    """Run every row on the same episodes.
+
+    Returns:
+        Row summaries, and the first batch of `figure_row` with its replanning steps kept.
+    """
+    base = load_episode_scenes(episodes.seed, list(episodes.indices), list(episodes.families))
+    if oracle is not None and any(r.predictor is LoopPredictor.ORACLE for r in rows):
+        oracle.check(base)
+    sources = [_source(r, learned, oracle) for r in rows]  # every row checked before running
+    summaries = []
+    kept: list[EpisodeResult] = []
+    bs = config.batch_scenes
+    for row, source in zip(rows, sources, strict=True):
+        results: list[EpisodeResult] = []
+        for b, lo in enumerate(range(0, len(base), bs)):
+            batch = [_fresh(s, episodes.seed) for s in base[lo : lo + bs]]
+            keep = figure_row is not None and row == figure_row and b == 0
+            seed = config.seed * 1_000_003 + b
+            out = run_batch(batch, row, source, config, seed, keep_steps=keep)
+            if keep:
+                kept = out
+            results += out
+            if on_episodes is not None:
+                on_episodes(len(batch))
+        summaries.append(summarise_row(row, results))
+    return summaries, kept
+
+
+# Output ------------------------------------------------------------------------------------
+
+TABLE_COLUMNS: Final[list[tuple[str, str, int]]] = [
+    ("collision", "collision rate", 3),
+    ("collision_any", "any collision", 3),
+    ("ttc_cost", "TTC cost", 3),
+    ("min_distance_m", "min dist (m)", 2),
+    ("progress", "progress", 2),
+    ("time_to_clear_s", "time to clear (s)", 2),
+    ("peak_decel_mps2", "peak decel (m/s2)", 2),
+    ("peak_jerk_mps3", "peak jerk (m/s3)", 1),
+    ("plan_time_ms", "plan ms/step", 1),
+]
+
+
+def _cell(s: dict[str, Any], key: str, digits: int, pm: str = " +- ") -> str:
+    mean, ci = s.get(key), s.get(f"{key}_ci95")
+    if mean is None or not math.isfinite(mean):
+        return "-"
+    text = f"{mean:.{digits}f}"
+    if ci is not None and math.isfinite(ci):
+        text += f"{pm}{ci:.{digits}f}"
+    return text
+
+
+def markdown(summaries: Sequence[dict[str, Any]], families: bool = True) -> str:
+    """Markdown table of the rows (and one per family)."""
+    head = ["row", "episodes"] + [c[1] for c in TABLE_COLUMNS]
+
+    def table(rows: list[tuple[str, dict[str, Any]]]) -> str:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for label, s in rows:
+            cells = [label, str(s["episodes"])] + [_cell(s, k, d) for k, _, d in TABLE_COLUMNS]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+    text = table([(s["row"], s) for s in summaries])
+    if families:
+        names = sorted({f for s in summaries for f in s["families"]})
+        for fam in names:
+            text += f"\n## {fam}\n\n" + table(
+                [(s["row"], s["families"][fam]) for s in summaries if fam in s["families"]]
+            )
+    return text
+
+
+def latex(summaries: Sequence[dict[str, Any]]) -> str:
+    """LaTeX tabular of the rows (booktabs)."""
+    head = ["row", "n"] + [c[1].replace("%", r"\%") for c in TABLE_COLUMNS]
+    lines = [
+        r"\begin{tabular}{l" + "r" * (len(head) - 1) + "}",
+        r"\toprule",
+        " & ".join(head) + r" \\",
+        r"\midrule",
+    ]
+    for s in summaries:
+        cells = [s["row"].replace("_", r"\_"), str(s["episodes"])]
+        cells += [_cell(s, k, d, r" $\pm$ ") for k, _, d in TABLE_COLUMNS]
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\bottomrule", r"\end{tabular}", ""]
+    return "\n".join(lines)
+
+
+def csv_text(summaries: Sequence[dict[str, Any]]) -> str:
+    """CSV: one line per row and per (row, family)."""
+    keys = ["row", "family", "predictor", "n_samples", "planner", "sigma", "behaviour",
+            "episodes", "cleared", "regapped"]  # fmt: skip
+    for name in METRICS:
+        keys += [name, f"{name}_ci95"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+    w.writeheader()
+    for s in summaries:
+        w.writerow({**s, "family": "all"})
+        for fam, fs in s["families"].items():
+            w.writerow({**{k: s[k] for k in keys[:7] if k in s}, **fs, "family": fam})
+    return buf.getvalue()
+
+
+def write_tables(
+    out_dir: Path, name: str, summaries: Sequence[dict[str, Any]], config: dict[str, Any]
+) -> list[Path]:
+    """Write `<name>.csv/.json/.md/.tex` and `<name>.config.json`, each atomically."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {
+        f"{name}.csv": csv_text(summaries),
+        f"{name}.json": json.dumps({"rows": list(summaries), "config": config}, indent=2) + "\n",
+        f"{name}.md": "# Closed-loop planning on synth scenes\n\n" + markdown(summaries),
+        f"{name}.tex": latex(summaries),
+        f"{name}.config.json": json.dumps(config, indent=2) + "\n",
+    }
+    paths = []
+    for fname, text in files.items():
+        atomic_write_text(out_dir / fname, text)
+        paths.append(out_dir / fname)
+    return paths
+
+
+def learned_factory(
+    cvae_dir: Path | None, biaser_dir: Path | None, device: str | None = "cpu"
+) -> LearnedFactory | None:
+    """Forecast sources of the CVAE / RAP rows from one loaded pair, or None without one.
+
+    Raises:
+        CheckpointError: a folder that is not a trained WOMD run (a didactic one, say).
+    """
+    if cvae_dir is None:
+        return None
+    from models.womd.forecast_api import load_forecaster
+
+    forecaster = load_forecaster(cvae_dir, biaser_dir, device=device)
+
+    def make(sigma: float | None) -> ForecastSource:
+        if sigma is not None and not forecaster.has_biaser:
+            raise ValueError("RAP rows need a trained biased encoder: give --biaser")
+        return LearnedForecasts(forecaster, sigma)
+
+    return make
