@@ -97,7 +97,7 @@ class LearnedForecasts:
         batch = scenario_batch(scs, self.preprocess)
         steps = view.plan_xy_m.shape[1]
         for k, sc in enumerate(view.scenes):
-            ego_id = int(sc.generated.track_ids[sc.plan.ego])
+            ego_id = sc.track_id(sc.plan.ego)
             if int(batch.agent_track_ids[k, EGO_ROW]) != ego_id:
                 raise ValueError(f"{sc.scenario_id}: the sample's ego row is not the ego")
             world = layout_to_world(sc.placement, view.plan_xy_m[k])
@@ -147,7 +147,7 @@ class OracleForecasts:
     def check(self, scenes: Sequence[EpisodeScene]) -> None:
         """Raise MissingFuturesError naming the first scene without futures."""
         for sc in scenes:
-            key = (sc.scenario_id, int(sc.generated.track_ids[sc.plan.predicted]))
+            key = (sc.scenario_id, sc.track_id(sc.plan.predicted))
             if key not in self.futures:
                 raise MissingFuturesError(
                     f"no re-simulated futures for scene {sc.scenario_id} (track {key[1]}) in the "
@@ -160,7 +160,7 @@ class OracleForecasts:
         steps = view.plan_xy_m.shape[1]
         out = []
         for sc in view.scenes:
-            key = (sc.scenario_id, int(sc.generated.track_ids[sc.plan.predicted]))
+            key = (sc.scenario_id, sc.track_id(sc.plan.predicted))
             xy = world_to_layout(sc.placement, self.futures[key].futures_xy_m)  # (K, 80, 2)
             kk = xy.shape[0]
             pick = torch.randperm(kk, generator=generator)[: min(n_samples, kk)].numpy()

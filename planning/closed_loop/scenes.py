@@ -70,20 +70,34 @@ class EpisodeScene:
     family: str
     plan: ScenePlan
     streams: SceneStreams
-    generated: GeneratedScene
-    order: np.ndarray
-    micros: np.ndarray
+    generated: GeneratedScene | None = None
+    order: np.ndarray | None = None
+    micros: np.ndarray | None = None
+
+    @property
+    def record(self) -> GeneratedScene:
+        """The recorded scene (a scene built by hand has none: no samples, no futures)."""
+        if self.generated is None:
+            raise ValueError(f"scene {self.index} ({self.family}) has no record")
+        return self.generated
 
     @property
     def placement(self) -> Placement:
         """World placement of the layout frame."""
-        assert self.generated.placement is not None
-        return self.generated.placement
+        place = self.record.placement
+        assert place is not None
+        return place
 
     @property
     def scenario_id(self) -> str:
-        """The record's scenario_id."""
+        """The record's scenario_id (or the family and index of a scene without one)."""
+        if self.generated is None:
+            return f"{self.family}-{self.index}"
         return self.generated.scenario.scenario_id
+
+    def track_id(self, agent: int) -> int:
+        """Track ID of a plan agent in the record."""
+        return int(self.record.track_ids[agent])
 
 
 def fresh_streams(seed: int, index: int, family: str) -> tuple[ScenePlan, SceneStreams]:
@@ -166,12 +180,13 @@ def window_scenario(
         else:  # one step at constant velocity, then held: unknown, marked invalid below
             dst[:, :, PAST:] = 2.0 * src[:, :, t : t + 1] - src[:, :, t - 1 : t]
     shifted = _shifted_plan(scene.plan, off)
-    ids = scene.generated.track_ids
     from synth.scene import to_scenario
 
+    assert scene.order is not None and scene.micros is not None
     sc = to_scenario(
-        shifted, roll, scene.placement, scene.scenario_id, ids, scene.order, scene.micros
-    )
+        shifted, roll, scene.placement, scene.scenario_id, scene.record.track_ids,
+        scene.order, scene.micros,
+    )  # fmt: skip
     tr = sc.tracks
     valid = tr.valid.copy()
     valid[:, PAST:] = False
