@@ -235,6 +235,8 @@ def run_rows(
 
     Returns:
         Row summaries, and the first batch of `figure_row` with its replanning steps kept.
+        A row that plans exactly as an earlier one (`same_planner_key`) reuses its episodes
+        and says so (`same_as`).
     """
     base = load_episode_scenes(episodes.seed, list(episodes.indices), list(episodes.families))
     if oracle is not None and any(r.predictor is LoopPredictor.ORACLE for r in rows):
@@ -243,8 +245,16 @@ def run_rows(
     summaries = []
     kept: list[EpisodeResult] = []
     bs = config.batch_scenes
+    done: dict[tuple[Any, ...], tuple[LoopRow, list[EpisodeResult]]] = {}
     for row, source in zip(rows, sources, strict=True):
-        results: list[EpisodeResult] = []
+        key = same_planner_key(row)
+        if key in done:  # the same planner on the same episodes and seeds: the same numbers
+            first, results = done[key]
+            summaries.append({**summarise_row(row, results), "same_as": first.label()})
+            if on_episodes is not None:
+                on_episodes(len(base))
+            continue
+        results = []
         for b, lo in enumerate(range(0, len(base), bs)):
             batch = [_fresh(s, episodes.seed) for s in base[lo : lo + bs]]
             keep = figure_row is not None and row == figure_row and b == 0
@@ -256,7 +266,21 @@ def run_rows(
             if on_episodes is not None:
                 on_episodes(len(batch))
         summaries.append(summarise_row(row, results))
+        done[key] = (row, results)
     return summaries, kept
+
+
+def same_planner_key(row: LoopRow) -> tuple[Any, ...]:
+    """Rows with equal keys plan identically: CVaR of one sample is that sample's cost.
+
+    (`models.risk.compute_risk` of a single sample returns it at every sigma, tested), so a
+    risk-sensitive row with one sample is the risk-neutral row with one sample.
+    """
+    planner = row.planner
+    if row.n_samples == 1 and planner is PlannerKind.RISK_SENSITIVE:
+        planner = PlannerKind.RISK_NEUTRAL
+    sigma = row.planner_sigma if planner is PlannerKind.RISK_SENSITIVE else None
+    return (row.predictor, row.n_samples, planner, row.predictor_sigma, sigma, row.behaviour)
 
 
 # Output ------------------------------------------------------------------------------------

@@ -232,3 +232,19 @@ def test_episodes_are_deterministic() -> None:
         np.testing.assert_equal(a.metrics.to_dict(), b.metrics.to_dict())
         np.testing.assert_array_equal(a.history_s_m, b.history_s_m)
         assert a.decision == b.decision
+
+
+def test_cvar_of_one_sample_is_that_sample_so_such_rows_are_shared() -> None:
+    from models.risk import RiskMeasure, compute_risk
+    from planning.closed_loop.table import same_planner_key
+
+    costs = torch.rand(5, 30, 1) * 4
+    for sigma in (0.0, 0.5, 0.95, 1.0):
+        assert torch.equal(compute_risk(costs, sigma, RiskMeasure.CVAR), costs[..., 0])
+    def key(text: str) -> Any:
+        return same_planner_key(LoopRow.parse(text))
+
+    assert key("cvae,1,risk-sensitive,0.95,shifted") == key("cvae,1,risk-neutral,-,shifted")
+    assert key("cvae,16,risk-sensitive,0.95,shifted") != key("cvae,16,risk-neutral,-,shifted")
+    assert key("rap,1,risk-neutral,0.95,shifted") != key("cvae,1,risk-neutral,-,shifted")
+    assert key("cvae,1,risk-neutral,-,nominal") != key("cvae,1,risk-neutral,-,shifted")
