@@ -15,6 +15,7 @@ EXPECTED = {
     "inspect": None,
     "eval": None,
     "plan": None,
+    "plan-closed-loop": None,
     "didactic": None,
     "forecast": None,
     "view": None,

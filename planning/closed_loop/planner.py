@@ -74,7 +74,7 @@ class RoutePlannerConfig:
     accel_weight: float = 1e-2
     jerk_weight: float = 1e-3
     ttc_weight: float = 10.0
-    max_others: int = 4
+    max_others: int = 2
     others_radius_m: float = 40.0
     ttc: TTCCostConfig = field(
         default_factory=lambda: TTCCostConfig(min_relative_speed_mps=0.1, scale=10.0)
