@@ -211,6 +211,7 @@ class EpisodeResult:
     decision: int
     regapped: bool
     plan_time_s: float  # mean forecast + solve time per replanning step (batch share)
+    forecast_time_s: float = 0.0  # its forecast part (sample building, encoding, sampling)
     steps: list[StepRecord] = field(default_factory=list)
     history_s_m: np.ndarray | None = None  # (A, E + 1) with keep_steps
     history_d_m: np.ndarray | None = None
@@ -311,6 +312,7 @@ def run_batch(
     prev_plan = torch.zeros(s_n, steps)
     regapped = np.zeros(s_n, dtype=bool)
     plan_time = 0.0
+    forecast_time = 0.0
     n_plans = 0
     records: list[list[StepRecord]] = [[] for _ in scenes]
     done = 0
@@ -357,7 +359,9 @@ def run_batch(
             step_view = StepView(
                 scenes, world, pos_i.double().numpy(), vel_i.double().numpy(), pred_now
             )
+            t_fc = time.perf_counter()
             fc_np = source.forecasts(step_view, row.n_samples, gen)
+            forecast_time += time.perf_counter() - t_fc
             inputs.forecasts_m = torch.from_numpy(fc_np).float()
             inputs.forecast_vel_mps = torch.from_numpy(_forecast_velocity(fc_np, pred_now)).float()
             others = _others_cv(scenes, world, pcfg, steps)
@@ -415,9 +419,10 @@ def run_batch(
                 int(world.decisions()[k]),
                 bool(regapped[k]),
                 plan_time / max(n_plans, 1) / s_n,
-                records[k],
-                roll.s_m[0].copy() if keep_steps else None,
-                roll.d_m[0].copy() if keep_steps else None,
+                forecast_time / max(n_plans, 1) / s_n,
+                steps=records[k],
+                history_s_m=roll.s_m[0].copy() if keep_steps else None,
+                history_d_m=roll.d_m[0].copy() if keep_steps else None,
             )
         )
     return out

@@ -170,6 +170,7 @@ METRICS: Final[tuple[str, ...]] = (
     "peak_decel_mps2",
     "peak_jerk_mps3",
     "plan_time_ms",
+    "forecast_time_ms",
 )
 
 
@@ -179,6 +180,8 @@ def summarise(results: Sequence[EpisodeResult]) -> dict[str, Any]:
     for name in METRICS:
         if name == "plan_time_ms":
             vals = np.array([1e3 * r.plan_time_s for r in results])
+        elif name == "forecast_time_ms":
+            vals = np.array([1e3 * r.forecast_time_s for r in results])
         else:
             vals = np.array([getattr(r.metrics, name) for r in results], dtype=np.float64)
         mean, ci, n = _stats(vals)
@@ -295,6 +298,7 @@ TABLE_COLUMNS: Final[list[tuple[str, str, int]]] = [
     ("peak_decel_mps2", "peak decel (m/s2)", 2),
     ("peak_jerk_mps3", "peak jerk (m/s3)", 1),
     ("plan_time_ms", "plan ms/step", 1),
+    ("forecast_time_ms", "of which forecast", 1),
 ]
 
 
