@@ -22,7 +22,7 @@ import torch
 from planning.closed_loop.scenes import (
     EpisodeScene,
     layout_to_world,
-    scenario_batch,
+    scenario_samples,
     window_scenario,
     world_to_layout,
 )
@@ -87,24 +87,31 @@ class LearnedForecasts:
         self.sigma = sigma
         self.preprocess = preprocess if preprocess is not None else PreprocessConfig()
 
-    def batch(self, view: StepView) -> Any:
-        """Build the loader batch of the scene so far, the plan in the ego's future row."""
+    def batch(self, view: StepView) -> tuple[Any, list[int]]:
+        """Build the loader batch of the scene so far, the plan in the ego's future row.
+
+        Returns:
+            The batch (None if no scene gave a sample) and the scenes it holds, in order.
+        """
         t = view.world.t
         scs = [
             window_scenario(sc, view.world.scene_rollout(k, 0, t + 1), t)
             for k, sc in enumerate(view.scenes)
         ]
-        batch = scenario_batch(scs, self.preprocess)
+        batch, kept = scenario_samples(scs, self.preprocess)
+        if batch is None:
+            return None, kept
         steps = view.plan_xy_m.shape[1]
-        for k, sc in enumerate(view.scenes):
+        for k, j in enumerate(kept):
+            sc = view.scenes[j]
             ego_id = sc.track_id(sc.plan.ego)
             if int(batch.agent_track_ids[k, EGO_ROW]) != ego_id:
                 raise ValueError(f"{sc.scenario_id}: the sample's ego row is not the ego")
-            world = layout_to_world(sc.placement, view.plan_xy_m[k])
+            world = layout_to_world(sc.placement, view.plan_xy_m[j])
             xy = _world_to_frame(world, batch.frame_origin_xy_m[k], float(batch.frame_yaw_rad[k]))
             yaw = sc.placement.yaw_rad - float(batch.frame_yaw_rad[k])
             cy, sy = np.cos(yaw), np.sin(yaw)
-            v = view.plan_vel_mps[k]
+            v = view.plan_vel_mps[j]
             vel = np.stack([cy * v[:, 0] - sy * v[:, 1], sy * v[:, 0] + cy * v[:, 1]], -1)
             heading = np.arctan2(vel[:, 1], vel[:, 0])
             st = batch.agent_states[k, EGO_ROW]
@@ -115,19 +122,29 @@ class LearnedForecasts:
             st[PAST : PAST + n, 3:5] = vel[:n]
             st[PAST : PAST + n, 5:7] = size
             batch.agent_valid[k, EGO_ROW, PAST : PAST + n] = True
-        return batch
+        return batch, kept
 
     def forecasts(self, view: StepView, n_samples: int, generator: torch.Generator) -> np.ndarray:
-        """(S, n, T, 2) layout-frame samples (see `ForecastSource`)."""
-        batch = self.batch(view)
+        """(S, n, T, 2) layout-frame samples (see `ForecastSource`).
+
+        A scene whose pair gave no sample (the predicted agent has left the sensor range)
+        gets the agent held where it is: there is nothing to forecast.
+        """
+        steps = view.plan_xy_m.shape[1]
+        out = np.broadcast_to(
+            view.pred_now_m[:, None, None], (len(view.scenes), n_samples, steps, 2)
+        ).copy()
+        batch, kept = self.batch(view)
+        if batch is None:
+            return out
         fc = self.forecaster
         tb = batch.to(fc.device)
         ctx = fc.encode(tb)
-        out = fc.sample(ctx, tb, n_samples, sigma=self.sigma, generator=generator)
-        world = batch.to_world(out.float().cpu().numpy().astype(np.float64))  # row 0's
-        return np.stack(
-            [world_to_layout(sc.placement, world[k]) for k, sc in enumerate(view.scenes)]
-        )
+        samples = fc.sample(ctx, tb, n_samples, sigma=self.sigma, generator=generator)
+        world = batch.to_world(samples.float().cpu().numpy().astype(np.float64))  # row 0's
+        for k, j in enumerate(kept):
+            out[j] = world_to_layout(view.scenes[j].placement, world[k])[:, :steps]
+        return out
 
 
 class MissingFuturesError(ValueError):

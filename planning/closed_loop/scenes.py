@@ -21,7 +21,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from preprocess.build.samples import build_samples
+from preprocess.build.samples import SampleArrays, build_samples
 from preprocess.config import PreprocessConfig
 from preprocess.data.loader import SampleBatch, batch_from_table
 from preprocess.shards.schema import arrow_schema, to_record_batch
@@ -216,7 +216,6 @@ def scenario_batch(scenarios: Sequence[Scenario], config: PreprocessConfig) -> S
     Raises:
         SampleBuildError: a scenario without exactly one sample.
     """
-    schema = arrow_schema(config)
     parts = []
     for sc in scenarios:
         samples, skips = build_samples(sc, config)
@@ -224,8 +223,32 @@ def scenario_batch(scenarios: Sequence[Scenario], config: PreprocessConfig) -> S
             why = "; ".join(f"{s.reason.value}: {s.detail}" for s in skips) or "no pair"
             raise SampleBuildError(f"{sc.scenario_id}: {samples.num_samples} samples ({why})")
         parts.append(samples)
+    return _as_shard_batch(parts, config)
+
+
+def _as_shard_batch(parts: list[SampleArrays], config: PreprocessConfig) -> SampleBatch:
+    """Lay samples out as a shard's record batch and read it back as the loader does."""
+    schema = arrow_schema(config)
     rb = to_record_batch(schema, parts, list(range(len(parts))), SourceFormat.SCENARIO.value)
     return batch_from_table(rb)
+
+
+def scenario_samples(
+    scenarios: Sequence[Scenario], config: PreprocessConfig
+) -> tuple[SampleBatch | None, list[int]]:
+    """`scenario_batch` of the scenarios that give their pair's sample, and which those are.
+
+    A pair whose agent has left the sensor range (invalid at the current step) gives none.
+    """
+    kept, parts = [], []
+    for k, sc in enumerate(scenarios):
+        samples, _ = build_samples(sc, config)
+        if samples.num_samples == 1:
+            kept.append(k)
+            parts.append(samples)
+    if not kept:
+        return None, kept
+    return _as_shard_batch(parts, config), kept
 
 
 def world_to_layout(place: Placement, xy_w: np.ndarray) -> np.ndarray:

@@ -248,3 +248,19 @@ def test_cvar_of_one_sample_is_that_sample_so_such_rows_are_shared() -> None:
     assert key("cvae,16,risk-sensitive,0.95,shifted") != key("cvae,16,risk-neutral,-,shifted")
     assert key("rap,1,risk-neutral,0.95,shifted") != key("cvae,1,risk-neutral,-,shifted")
     assert key("cvae,1,risk-neutral,-,nominal") != key("cvae,1,risk-neutral,-,shifted")
+
+
+def test_a_pair_out_of_sensor_range_gives_no_sample_and_no_crash() -> None:
+    from dataclasses import replace
+
+    from planning.closed_loop.scenes import scenario_samples
+
+    scenes = load_episode_scenes(0, [0, 1], list(FAMILIES))
+    scs = [window_scenario(s, s.record.rollouts.recorded, CURRENT, True) for s in scenes]
+    gone = scs[0].tracks.valid.copy()
+    gone[:, CURRENT] = False  # every agent of the first scene invalid now
+    scs[0] = replace(scs[0], tracks=replace(scs[0].tracks, valid=gone))
+    batch, kept = scenario_samples(scs, PreprocessConfig())
+    assert kept == [1]
+    assert batch is not None and len(batch) == 1
+    assert batch.scenario_id == [scenes[1].scenario_id]
