@@ -42,6 +42,14 @@ from tqdm import tqdm
 
 from models.evaluation import compute_risk_error
 from models.latent.gaussian import LatentSampling, draw_latents, kl_diag_gaussians
+from models.latent.mixture import (
+    GaussianMixture,
+    LatentDist,
+    draw,
+    draw_weighted,
+    kl_latent,
+    weighted_mean,
+)
 from models.objectives import (
     PenaltySchedule,
     RhoForm,
@@ -78,16 +86,16 @@ class Algorithm1Adapter(Protocol[BatchT_contra, CtxT]):
         """Encode the observation once per scene (frozen CVAE; reused by all samples)."""
         ...
 
-    def prior(self, ctx: CtxT) -> tuple[Tensor, Tensor]:
-        """Inferred prior q_phi1(z | x): mu, logvar, each (B, Z)."""
+    def prior(self, ctx: CtxT) -> LatentDist:
+        """Inferred prior q_phi1(z | x): mu, logvar, each (B, Z), or a GaussianMixture."""
         ...
 
     def decode(self, ctx: CtxT, z: Tensor) -> Tensor:
-        """Decode latents z (B, S, Z) -> forecasts (B, S, T, 2)."""
+        """Decode latents z (B, S, Z) -> forecasts (B, S, T, 2) (mixtures: [z, one-hot(c)])."""
         ...
 
-    def biased(self, ctx: CtxT, batch: BatchT_contra, sigma: Tensor) -> tuple[Tensor, Tensor]:
-        """Biased encoder q_psi(z | x, sigma, y_robot), sigma (B,): mu, logvar, each (B, Z)."""
+    def biased(self, ctx: CtxT, batch: BatchT_contra, sigma: Tensor) -> LatentDist:
+        """Biased encoder q_psi(z | x, sigma, y_robot), sigma (B,): the prior's form."""
         ...
 
     def cost(self, batch: BatchT_contra, forecasts: Tensor) -> Tensor:
@@ -198,6 +206,10 @@ class StepOutput:
     beta: float
 
 
+def _device(dist: LatentDist) -> torch.device:
+    return dist.mu.device if isinstance(dist, GaussianMixture) else dist[0].device
+
+
 def _reference_rows(cache: Tensor, ids: Tensor, device: torch.device) -> Tensor:
     """Sorted K1 costs (B, K1) of the scenes ``ids`` of the cache, on ``device``."""
     return cache[ids.to(cache.device)].to(device)
@@ -206,7 +218,7 @@ def _reference_rows(cache: Tensor, ids: Tensor, device: torch.device) -> Tensor:
 def biased_costs(adapter: Algorithm1Adapter[B, C], batch: B, ctx: C, sigma: Tensor,
                  n_samples: int, generator: torch.Generator | None,
                  sampling: LatentSampling) -> tuple[Tensor, Tensor]:
-    """Costs (B, n_samples) of biased forecasts and their KL (B,) to the inferred prior.
+    """Costs (B, n_samples) of equally weighted biased forecasts and their KL (B,) to the prior.
 
     Args:
         adapter: the model family.
@@ -217,13 +229,40 @@ def biased_costs(adapter: Algorithm1Adapter[B, C], batch: B, ctx: C, sigma: Tens
         generator: seeds the latents.
         sampling: i.i.d. or RQMC latents.
     """
-    mu_x, logvar_x = adapter.prior(ctx)
-    mu_b, logvar_b = adapter.biased(ctx, batch, sigma)
-    z = draw_latents(mu_b, logvar_b, n_samples, generator, sampling)
+    prior = adapter.prior(ctx)
+    biased = adapter.biased(ctx, batch, sigma)
+    if isinstance(biased, GaussianMixture):
+        z = draw(biased, n_samples, generator, sampling)
+    else:
+        z = draw_latents(biased[0], biased[1], n_samples, generator, sampling)
     costs = adapter.cost(batch, adapter.decode(ctx, z).float())
-    kl = kl_diag_gaussians(mu_b.float(), logvar_b.float(), mu_x.float(),
-                           logvar_x.float()).sum(-1)
-    return costs, kl
+    return costs, _kl(biased, prior)
+
+
+def _kl(q: LatentDist, p: LatentDist) -> Tensor:
+    if isinstance(q, GaussianMixture) or isinstance(p, GaussianMixture):
+        return kl_latent(q, p)
+    return kl_diag_gaussians(q[0].float(), q[1].float(), p[0].float(), p[1].float()).sum(-1)
+
+
+def biased_mean_cost(adapter: Algorithm1Adapter[B, C], batch: B, ctx: C, sigma: Tensor,
+                     n_samples: int, generator: torch.Generator | None,
+                     sampling: LatentSampling) -> tuple[Tensor, Tensor]:
+    """r_hat (B,), the expected cost under the biased distribution, and the KL (B,).
+
+    Gaussian: the plain mean of ``n_samples`` costs (the paper). Mixture: every component
+    gets ``ceil(n_samples / K)`` latents and the costs are weighted by pi_c / n, so the
+    expectation over components is an exact sum (Monte-Carlo in z only) and the gradient
+    reaches the weights as well as the component means (`models.latent.mixture`).
+    """
+    prior = adapter.prior(ctx)
+    biased = adapter.biased(ctx, batch, sigma)
+    if isinstance(biased, GaussianMixture):
+        z, weights = draw_weighted(biased, n_samples, generator, sampling)
+    else:
+        z, weights = draw_latents(biased[0], biased[1], n_samples, generator, sampling), None
+    costs = adapter.cost(batch, adapter.decode(ctx, z).float())
+    return weighted_mean(costs, weights), _kl(biased, prior)
 
 
 def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
@@ -245,13 +284,12 @@ def algorithm1_step(adapter: Algorithm1Adapter[B, C], batch: B, cache: Tensor,
     """
     sigma_cpu = sample_sigma((adapter.batch_size(batch),), config.sigma_sampler, generator)
     ctx = adapter.encode_context(batch)
-    mu_x, _ = adapter.prior(ctx)
-    sigma = sigma_cpu.to(mu_x.device)
-    costs, kl = biased_costs(adapter, batch, ctx, sigma, config.k2, generator,
-                             config.latent_sampling)
-    reference = cvar_from_sorted(_reference_rows(cache, adapter.scene_ids(batch), costs.device),
+    sigma = sigma_cpu.to(_device(adapter.prior(ctx)))
+    r_hat, kl = biased_mean_cost(adapter, batch, ctx, sigma, config.k2, generator,
+                                 config.latent_sampling)
+    reference = cvar_from_sorted(_reference_rows(cache, adapter.scene_ids(batch), r_hat.device),
                                  sigma)
-    error = costs.mean(-1) - reference
+    error = r_hat - reference
     risk_loss = asymmetric_risk_loss(error, config.asymmetry, config.rho_form).mean()
     alpha, beta = penalty_weights(config.schedule, epoch)
     kl_mean = kl.mean()
@@ -297,9 +335,10 @@ def unbiased_sorted_costs(
     for batch in tqdm(batches, desc=desc, disable=not progress, mininterval=2.0,
                       file=sys.stderr, leave=False, total=total):
         ctx = adapter.encode_context(batch)
-        mu, logvar = adapter.prior(ctx)
-        forecasts = adapter.decode(ctx, draw_latents(mu, logvar, n_samples, generator,
-                                                     sampling))
+        prior = adapter.prior(ctx)
+        z = (draw(prior, n_samples, generator, sampling) if isinstance(prior, GaussianMixture)
+             else draw_latents(prior[0], prior[1], n_samples, generator, sampling))
+        forecasts = adapter.decode(ctx, z)
         costs = adapter.cost(batch, forecasts.float())
         ids = adapter.scene_ids(batch).cpu()
         out[ids] = torch.sort(costs, dim=-1).values.float().cpu()
@@ -342,9 +381,8 @@ def validate_risk(
         errors: list[Tensor] = []
         for batch in batches:
             ctx = adapter.encode_context(batch)
-            mu_x, _ = adapter.prior(ctx)
             sigma = torch.full((adapter.batch_size(batch),), float(sigma_value),
-                               device=mu_x.device)
+                               device=_device(adapter.prior(ctx)))
             costs, _ = biased_costs(adapter, batch, ctx, sigma, n_samples, generator,
                                     LatentSampling.IID)
             reference = cvar_from_sorted(

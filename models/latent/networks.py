@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from models.latent.mixture import GaussianMixture
 
 
 class MLP(nn.Sequential):
@@ -42,6 +47,32 @@ class GaussianEncoder(nn.Module):
         out = self.mlp(features)
         mu, logvar = out[..., : self.latent_dim], out[..., self.latent_dim :]
         return mu, torch.clamp(logvar, self.min_logvar, self.max_logvar)
+
+
+class MixtureEncoder(nn.Module):
+    """An MLP mapping features to a categorical-Gaussian latent (`models.latent.mixture`).
+
+    Output: K logits, then K means and K log-variances of size D. The logits' layer starts
+    at zero bias, i.e. equal weights.
+    """
+
+    def __init__(self, in_dim: int, components: int, latent_dim: int, hidden_dim: int,
+                 hidden_layers: int, min_logvar: float, max_logvar: float) -> None:
+        super().__init__()
+        from models.latent.mixture import head_size
+
+        self.mlp = MLP(in_dim, head_size(components, latent_dim), hidden_dim, hidden_layers)
+        self.components = components
+        self.latent_dim = latent_dim
+        self.min_logvar = min_logvar
+        self.max_logvar = max_logvar
+
+    def forward(self, features: Tensor) -> GaussianMixture:
+        """Features (B, F) -> the mixture (logits (B, K), mu and logvar (B, K, D))."""
+        from models.latent.mixture import split_head
+
+        return split_head(self.mlp(features), self.components, self.latent_dim,
+                          self.min_logvar, self.max_logvar)
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -16,14 +16,16 @@ import torch
 from torch import Tensor
 
 from models.cost import TTCCostConfig
+from models.latent.mixture import GaussianMixture, LatentDist
 from models.womd.cvae import WomdCVAE
 from models.womd.encoders import SceneEncoding
 from models.womd.scene_cost import forecast_costs
 from models.womd.train_cvae import autocast_context
 from preprocess.data.stream import IndexedBatch
 
-BiasedCall = Callable[[SceneEncoding, Tensor, Tensor, Tensor, object], tuple[Tensor, Tensor]]
-"""``biaser(encoding, prior_mu, prior_logvar, sigma, batch)``: the module, or its DDP wrapper."""
+BiasedCall = Callable[..., "tuple[Tensor, Tensor] | GaussianMixture"]
+"""``biaser(encoding, prior_mu, prior_logvar, sigma, batch)``: the module, or its DDP wrapper
+(with a mixture latent: ``biaser(encoding, prior_mixture, None, sigma, batch)``)."""
 
 
 @dataclass
@@ -32,13 +34,30 @@ class WomdContext:
 
     Attributes:
         encoding: the CVAE's scene encoding.
-        prior_mu: (B, D) inferred prior mean.
-        prior_logvar: (B, D) its log-variance.
+        prior_mu: (B, D) inferred prior mean (with a mixture: the mixture's mean).
+        prior_logvar: (B, D) its log-variance (with a mixture: of its total variance).
+        prior_mixture: the inferred prior of a mixture-latent CVAE, else None.
     """
 
     encoding: SceneEncoding
     prior_mu: Tensor
     prior_logvar: Tensor
+    prior_mixture: GaussianMixture | None = None
+
+    @property
+    def prior(self) -> LatentDist:
+        """The inferred prior in its own form: (mu, logvar) or the mixture."""
+        if self.prior_mixture is not None:
+            return self.prior_mixture
+        return self.prior_mu, self.prior_logvar
+
+
+def moments(mix: GaussianMixture) -> tuple[Tensor, Tensor]:
+    """Mean (B, D) and log of the total variance (B, D) of a mixture's z-marginal."""
+    w = mix.weights().unsqueeze(-1)
+    mean = (w * mix.mu.float()).sum(1)
+    second = (w * (mix.logvar.float().exp() + mix.mu.float() ** 2)).sum(1)
+    return mean, torch.log((second - mean ** 2).clamp(min=1e-12))
 
 
 class WomdAdapter:
@@ -67,12 +86,17 @@ class WomdAdapter:
         self.encode_calls += 1
         with autocast_context(self.device):
             encoding = self.cvae.encode(batch.batch)
-            mu, logvar = self.cvae.prior(encoding)
+            prior = self.cvae.prior(encoding)
+        if isinstance(prior, GaussianMixture):
+            mix = prior.float()
+            mean, logvar = moments(mix)
+            return WomdContext(encoding, mean, logvar, mix)
+        mu, logvar = prior
         return WomdContext(encoding, mu.float(), logvar.float())
 
-    def prior(self, ctx: WomdContext) -> tuple[Tensor, Tensor]:
-        """Inferred prior mu, logvar (B, D)."""
-        return ctx.prior_mu, ctx.prior_logvar
+    def prior(self, ctx: WomdContext) -> LatentDist:
+        """Inferred prior: mu, logvar (B, D), or the mixture."""
+        return ctx.prior
 
     def decode(self, ctx: WomdContext, z: Tensor) -> Tensor:
         """(B, S, D) latents -> (B, S, 80, 2) forecasts (batch frame, metres)."""
@@ -80,14 +104,20 @@ class WomdAdapter:
             return self.cvae.decode(ctx.encoding, z).float()
 
     def biased(self, ctx: WomdContext, batch: IndexedBatch, sigma: Tensor
-               ) -> tuple[Tensor, Tensor]:
-        """Biased encoder mu, logvar (B, D) at risk levels sigma (B,)."""
+               ) -> LatentDist:
+        """Biased encoder at risk levels sigma (B,): mu, logvar (B, D), or the mixture."""
         if self.biased_call is None:
             raise ValueError("no biased encoder loaded (give a biaser folder)")
         with autocast_context(self.device):
-            mu, logvar = self.biased_call(ctx.encoding, ctx.prior_mu, ctx.prior_logvar,
-                                          sigma, batch.batch)
-        return mu.float(), logvar.float()
+            if ctx.prior_mixture is not None:
+                out = self.biased_call(ctx.encoding, ctx.prior_mixture, None, sigma,
+                                       batch.batch)
+                assert isinstance(out, GaussianMixture)
+                return out.float()
+            gauss = self.biased_call(ctx.encoding, ctx.prior_mu, ctx.prior_logvar, sigma,
+                                     batch.batch)
+        assert not isinstance(gauss, GaussianMixture)
+        return gauss[0].float(), gauss[1].float()
 
     def cost(self, batch: IndexedBatch, forecasts: Tensor) -> Tensor:
         """(B, S) TTC cost of forecasts against the ego's ground-truth future."""

@@ -17,7 +17,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from models.latent.networks import MLP, GaussianEncoder
+from models.latent.mixture import GaussianMixture, LatentKind, shift_mixture
+from models.latent.networks import MLP, GaussianEncoder, MixtureEncoder
 from models.womd.config import FUTURE_STEPS, PAST_STEPS, WomdModelConfig
 from models.womd.encoders import SceneEncoding
 from models.womd.features import (
@@ -48,9 +49,18 @@ class WomdBiasedEncoder(nn.Module):
         self.plan_mlp = (MLP(FUTURE_STEPS * FUTURE_FEATURES, d, h, n)
                          if condition_on_ego_plan else None)
         in_dim = 3 * d + d + d + 2 + (d if condition_on_ego_plan else 0)
-        self.encoder = GaussianEncoder(in_dim, config.latent_dim, h, n, config.min_logvar,
-                                       config.max_logvar)
-        last = self.encoder.mlp[-1]
+        self.encoder: nn.Module
+        if config.latent == LatentKind.MIXTURE:
+            # Offsets of every component's logit, mean and log-variance: the biased mixture
+            # can move weight between components as well as shift them.
+            self.encoder = MixtureEncoder(in_dim, config.components, config.latent_dim, h, n,
+                                          -1e9, 1e9)
+        else:
+            self.encoder = GaussianEncoder(in_dim, config.latent_dim, h, n, config.min_logvar,
+                                           config.max_logvar)
+        mlp = self.encoder.mlp
+        assert isinstance(mlp, nn.Sequential)
+        last = mlp[-1]
         assert isinstance(last, nn.Linear)
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
@@ -58,29 +68,36 @@ class WomdBiasedEncoder(nn.Module):
     def forward(
         self,
         encoding: SceneEncoding,
-        prior_mu: Tensor,
-        prior_logvar: Tensor,
+        prior_mu: Tensor | GaussianMixture,
+        prior_logvar: Tensor | None,
         sigma: Tensor,
         batch: TorchSampleBatch,
-    ) -> tuple[Tensor, Tensor]:
+    ) -> tuple[Tensor, Tensor] | GaussianMixture:
         """Biased latent distribution.
 
         Args:
             encoding: the frozen CVAE's scene encoding (batch B).
-            prior_mu: (B, D) inferred prior mean.
-            prior_logvar: (B, D) its log-variance.
+            prior_mu: (B, D) inferred prior mean, or the inferred prior mixture.
+            prior_logvar: (B, D) its log-variance (None with a mixture).
             sigma: (B,) risk levels in [0, 1].
             batch: the loader batch (the ego's past, and its future with the plan option).
 
         Returns:
-            mu_b (B, D) and logvar_b (B, D).
+            mu_b (B, D) and logvar_b (B, D), or the biased mixture: prior + sigma x offsets
+            of every component's logit, mean and log-variance.
         """
         ego_past = self.ego_past_mlp(ego_past_features(batch, self.config))
         parts = [encoding.features, encoding.ego, ego_past, risk_features(sigma)]
         if self.plan_mlp is not None:
             future, valid = row_future(batch, EGO_ROW)
             parts.append(self.plan_mlp(future_features(future, valid, self.config)))
-        mu, logvar = self.encoder(torch.cat([p.float() for p in parts], dim=-1))
+        out = self.encoder(torch.cat([p.float() for p in parts], dim=-1))
+        if isinstance(prior_mu, GaussianMixture):
+            assert isinstance(out, GaussianMixture)
+            return shift_mixture(prior_mu, out, sigma.float(), self.config.min_logvar,
+                                 self.config.max_logvar)
+        assert prior_logvar is not None
+        mu, logvar = out
         gate = sigma.float().unsqueeze(-1)
         return (prior_mu + gate * mu,
                 torch.clamp(prior_logvar + gate * logvar, self.config.min_logvar,

@@ -38,6 +38,25 @@ class ReconForm(str, enum.Enum):
     LEARNED_NOISE = "learned-noise"
 
 
+class CVAESelection(str, enum.Enum):
+    """What picks the CVAE's ``best.pt`` (``cvae.selection``); see WomdCVAETrainConfig."""
+
+    MIN_FDE = "min_fde"
+    ENERGY_SCORE = "energy_score"
+    ENERGY_SCORE_FINAL = "energy_score_final"
+
+    def metric(self, val_samples: int) -> str:
+        """Return the validation log's key of this selection (without the ``val_`` prefix)."""
+        if self is CVAESelection.MIN_FDE:
+            return f"min_fde_{val_samples}"
+        elif self is CVAESelection.ENERGY_SCORE:
+            return "energy_score"
+        elif self is CVAESelection.ENERGY_SCORE_FINAL:
+            return "energy_score_final"
+        else:  # pragma: no cover - exhaustive
+            raise ValueError(f"unknown selection {self!r}")
+
+
 class DecoderOutput(str, enum.Enum):
     """What the decoder's 80 x 2 outputs mean.
 
@@ -93,6 +112,10 @@ class WomdModelConfig:
         accel_scale_mps2: the decoder's acceleration outputs are multiplied by this.
         min_logvar: lower clamp of every predicted log-variance (numerical safety).
         max_logvar: upper clamp.
+        latent: "gaussian" (the paper's diagonal Gaussian, the default) or "mixture" (a
+            categorical over ``components`` with a diagonal Gaussian of ``latent_dim`` per
+            component; `models.latent.mixture`, docs/design.md "The latent").
+        components: K, the number of mixture components (1 for the Gaussian).
     """
 
     width: int = 128
@@ -111,8 +134,13 @@ class WomdModelConfig:
     accel_scale_mps2: float = 2.0
     min_logvar: float = -10.0
     max_logvar: float = 5.0
+    latent: str = "gaussian"
+    components: int = 1
 
     def __post_init__(self) -> None:
+        from models.latent.mixture import check_components
+
+        check_components(self.latent, self.components, "model.components")
         for name in ("width", "mlp_hidden", "mlp_layers", "cg_blocks", "latent_dim",
                      "max_map_chunks"):
             _positive_int(f"model.{name}", getattr(self, name))
@@ -172,8 +200,13 @@ class WomdCVAETrainConfig:
             summed over the steps, with a learned noise scale; see WomdCVAE.elbo_loss).
         noise_init_m: the learned noise scale's initial value (metres), with "learned-noise".
         seed: seeds initialisation, the stream order, role swaps and latent noise.
-        val_samples: samples per scene for the validation minFDE.
+        val_samples: samples per scene for the validation minFDE and energy scores.
         val_max_batches: validation batches per epoch (None: the whole validation data).
+        selection: the validation metric that picks ``best.pt``: "min_fde" (minFDE of
+            ``val_samples``, the reference's; it rewards over-dispersed forecasts),
+            "energy_score" (the energy score of the samples against the ground truth over
+            whole trajectories, a proper scoring rule) or "energy_score_final" (the same on
+            final positions). All are logged whichever picks.
     """
 
     epochs: int = 200
@@ -190,8 +223,10 @@ class WomdCVAETrainConfig:
     seed: int = 0
     val_samples: int = 16
     val_max_batches: int | None = None
+    selection: str = "min_fde"
 
     def __post_init__(self) -> None:
+        _choice("cvae.selection", self.selection, CVAESelection)
         _check_train("cvae", self.epochs, self.batch_size, self.lr, self.weight_decay,
                      self.grad_clip_norm, self.lr_schedule, self.lr_min_factor)
         _positive("cvae.kl_weight", self.kl_weight)

@@ -11,7 +11,14 @@ import torch
 from torch import Tensor, nn
 
 from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
-from models.latent.networks import MLP, GaussianEncoder
+from models.latent.mixture import (
+    GaussianMixture,
+    LatentDist,
+    LatentKind,
+    draw_per_component,
+    kl_joint,
+)
+from models.latent.networks import MLP, GaussianEncoder, MixtureEncoder
 from models.womd.config import DT_S, FUTURE_STEPS, DecoderOutput, WomdModelConfig
 from models.womd.encoders import SceneEncoder, SceneEncoding
 from models.womd.features import FUTURE_FEATURES, future_features, row_future, scene_inputs
@@ -33,10 +40,24 @@ class WomdCVAE(nn.Module):
         d, h, n = config.width, config.mlp_hidden, config.mlp_layers
         bounds = (config.min_logvar, config.max_logvar)
         self.scene_encoder = SceneEncoder(config)
-        self.prior_encoder = GaussianEncoder(3 * d, config.latent_dim, h, n, *bounds)
+        self.is_mixture = config.latent == LatentKind.MIXTURE
+        self.prior_encoder: nn.Module
+        self.posterior_encoder: nn.Module
+        if self.is_mixture:
+            k = config.components
+            self.prior_encoder = MixtureEncoder(3 * d, k, config.latent_dim, h, n, *bounds)
+            self.posterior_encoder = MixtureEncoder(4 * d, k, config.latent_dim, h, n, *bounds)
+        else:
+            self.prior_encoder = GaussianEncoder(3 * d, config.latent_dim, h, n, *bounds)
+            self.posterior_encoder = GaussianEncoder(4 * d, config.latent_dim, h, n, *bounds)
         self.future_encoder = MLP(FUTURE_STEPS * FUTURE_FEATURES, d, h, n)
-        self.posterior_encoder = GaussianEncoder(4 * d, config.latent_dim, h, n, *bounds)
-        self.decoder = MLP(3 * d + config.latent_dim, FUTURE_STEPS * 2, h, n)
+        self.decoder = MLP(3 * d + self.latent_size, FUTURE_STEPS * 2, h, n)
+
+    @property
+    def latent_size(self) -> int:
+        """Size of the decoder's latent input: D, or D + K ([z, one-hot(c)]) for the mixture."""
+        extra = self.config.components if self.is_mixture else 0
+        return self.config.latent_dim + extra
 
     def part_sizes(self) -> dict[str, int]:
         """Parameters per part (the scene encoder split into its four pieces)."""
@@ -55,12 +76,13 @@ class WomdCVAE(nn.Module):
         """Encode the scenes of a batch once (everything the samples share)."""
         return self.scene_encoder(scene_inputs(batch, self.config))
 
-    def prior(self, encoding: SceneEncoding) -> tuple[Tensor, Tensor]:
-        """Inferred prior q_phi1(z | x): mu, logvar (B, D)."""
-        return self.prior_encoder(encoding.features)
+    def prior(self, encoding: SceneEncoding) -> LatentDist:
+        """Inferred prior q_phi1(z | x): mu, logvar (B, D), or a GaussianMixture."""
+        out: LatentDist = self.prior_encoder(encoding.features)
+        return out
 
-    def posterior(self, encoding: SceneEncoding, batch: TorchSampleBatch) -> tuple[Tensor, Tensor]:
-        """Posterior q_phi2(z | x, y) from the predicted agent's future: mu, logvar (B, D)."""
+    def posterior(self, encoding: SceneEncoding, batch: TorchSampleBatch) -> LatentDist:
+        """Posterior q_phi2(z | x, y) from the predicted agent's future (the prior's form)."""
         future, valid = row_future(batch, PREDICTED_ROW)
         encoded = self.future_encoder(future_features(future, valid, self.config))
         return self.posterior_encoder(torch.cat([encoding.features, encoded], dim=-1))
@@ -76,7 +98,10 @@ class WomdCVAE(nn.Module):
         Returns:
             (B, S, 80, 2) future positions of the predicted agent, frame metres.
         """
-        batch, n_samples, _ = z.shape
+        batch, n_samples, size = z.shape
+        if size != self.latent_size:
+            raise ValueError(f"decode: latents of size {size}, this CVAE takes "
+                             f"{self.latent_size}")
         features = encoding.features.unsqueeze(1).expand(batch, n_samples, -1)
         out = self.decoder(torch.cat([features, z.to(features.dtype)], dim=-1))
         out = out.view(batch, n_samples, FUTURE_STEPS, 2)
@@ -130,20 +155,40 @@ class WomdCVAE(nn.Module):
             ``noise_m`` with a learned noise).
         """
         encoding = self.encode(batch)
-        prior_mu, prior_logvar = self.prior(encoding)
-        mu_q, logvar_q = self.posterior(encoding, batch)
-        z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
-        pred = self.decode(encoding, z)[:, 0].float()
+        prior = self.prior(encoding)
+        post = self.posterior(encoding, batch)
         future, valid = row_future(batch, PREDICTED_ROW)
         w = valid.float()
         count = w.sum(-1).clamp(min=1.0)
-        sq = ((pred - future) ** 2).sum(-1)
+        if isinstance(post, GaussianMixture) and isinstance(prior, GaussianMixture):
+            # Exact in the component: one posterior sample per component, weighted by
+            # q(c | x, y); the KL of the joint (c, z) is exact (models.latent.mixture).
+            z, weights = draw_per_component(post, 1, generator)
+            pred = self.decode(encoding, z).float()  # (B, K, 80, 2)
+            sq_k = ((pred - future.unsqueeze(1)) ** 2).sum(-1)  # (B, K, 80)
+            wk = weights.float()
+            sq = (wk.unsqueeze(-1) * sq_k).sum(1)
+            ade = (wk * (((sq_k + 1e-12).sqrt() * w.unsqueeze(1)).sum(-1) / count[:, None])
+                   ).sum(-1)
+            kl_cat, kl_dim = kl_joint(post, prior)
+            kl_free = (torch.clamp(kl_dim.mean(0), min=free_bits).sum()
+                       + torch.clamp(kl_cat.mean(), min=free_bits))
+            kl_total = kl_cat + kl_dim.sum(-1)
+        else:
+            assert not isinstance(post, GaussianMixture) and not isinstance(
+                prior, GaussianMixture)
+            mu_q, logvar_q = post
+            prior_mu, prior_logvar = prior
+            z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
+            pred = self.decode(encoding, z)[:, 0].float()
+            sq = ((pred - future) ** 2).sum(-1)
+            ade = ((sq + 1e-12).sqrt() * w).sum(-1) / count
+            kl_dim = kl_diag_gaussians(mu_q.float(), logvar_q.float(), prior_mu.float(),
+                                       prior_logvar.float())
+            kl_free = torch.clamp(kl_dim.mean(0), min=free_bits).sum()
+            kl_total = kl_dim.sum(-1)
         recon = (sq * w).sum(-1) / count
-        ade = ((sq + 1e-12).sqrt() * w).sum(-1) / count
-        kl_dim = kl_diag_gaussians(mu_q.float(), logvar_q.float(), prior_mu.float(),
-                                   prior_logvar.float())
-        kl_free = torch.clamp(kl_dim.mean(0), min=free_bits).sum()
-        parts = {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach(),
+        parts = {"recon_m2": recon.mean().detach(), "kl": kl_total.mean().detach(),
                  "ade_m": ade.mean().detach()}
         if log_noise_m is None:
             return recon.mean() + kl_weight * kl_free, parts

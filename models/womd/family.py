@@ -70,8 +70,8 @@ class WomdFamily:
                                      progress=request.progress)
         except NonFiniteLossError as exc:
             raise _stopped(exc) from exc
-        return TrainSummary(result.best_epoch, f"val minFDE({resolved.cvae.val_samples})",
-                            result.best_value, request.out / "best.pt")
+        label = _cvae_metric_label(resolved.cvae.selection, resolved.cvae.val_samples)
+        return TrainSummary(result.best_epoch, label, result.best_value, request.out / "best.pt")
 
     def train_biaser(self, preset: WomdPreset, request: TrainBiaserRequest) -> TrainSummary:
         """Phase 2 (:func:`models.womd.train_biaser.train_womd_biaser`)."""
@@ -105,3 +105,11 @@ class WomdFamily:
 
 
 FAMILY = WomdFamily()
+
+
+def _cvae_metric_label(selection: str, val_samples: int) -> str:
+    """How the CVAE's ``best.pt`` selection is printed (``cvae.selection``)."""
+    labels = {"min_fde": f"val minFDE({val_samples})",
+              "energy_score": f"val energy score({val_samples})",
+              "energy_score_final": f"val energy score final({val_samples})"}
+    return labels.get(str(selection), str(selection))

@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from models.latent.gaussian import sample_diag_gaussian
+from models.latent.mixture import GaussianMixture, Generators, draw
 from models.training.checkpoint import BEST_NAME, CheckpointError, ConfigMismatchError, check_config
 from models.training.config_io import dataclass_from_dict
 from models.training.distributed import pick_device
@@ -114,7 +115,7 @@ class WomdForecaster:
     @torch.no_grad()
     def sample(self, ctx: WomdContext, batch: TorchSampleBatch, num_samples: int,
                sigma: float | Tensor | None = None,
-               generator: torch.Generator | None = None) -> Tensor:
+               generator: Generators = None) -> Tensor:
         """Forecasts of the predicted agent (row 0).
 
         Args:
@@ -123,7 +124,9 @@ class WomdForecaster:
             num_samples: S.
             sigma: None: unbiased samples from the inferred prior; a float or a (B,) tensor
                 in [0, 1]: samples of the biased encoder (needs ``has_biaser``).
-            generator: seeds the latents (default: the forecaster's own, seeded 0 at load).
+            generator: seeds the latents (default: the forecaster's own, seeded 0 at load);
+                a sequence of B generators draws row b's latents from generator b, so that a
+                scene's forecasts do not depend on the other scenes of its batch.
 
         Returns:
             (B, S, 80, 2) positions in the batch frame, metres.
@@ -132,7 +135,7 @@ class WomdForecaster:
             raise ValueError(f"num_samples must be >= 1, got {num_samples}")
         gen = generator if generator is not None else self.generator
         if sigma is None:
-            mu, logvar = ctx.prior_mu, ctx.prior_logvar
+            dist = ctx.prior
         else:
             if self.biaser is None:
                 raise ValueError("sigma given but no biaser loaded (pass biaser_dir)")
@@ -141,8 +144,11 @@ class WomdForecaster:
                    else sigma.detach().float().reshape(-1).expand(n))
             if bool(((sig < 0) | (sig > 1)).any()):
                 raise ValueError(f"sigma must lie in [0, 1], got {sigma!r}")
-            mu, logvar = self.adapter.biased(ctx, _indexed(batch), sig.to(self.device))
-        z = sample_diag_gaussian(mu, logvar, num_samples, gen)
+            dist = self.adapter.biased(ctx, _indexed(batch), sig.to(self.device))
+        if isinstance(dist, GaussianMixture) or not isinstance(gen, torch.Generator):
+            z = draw(dist, num_samples, gen)
+        else:
+            z = sample_diag_gaussian(dist[0], dist[1], num_samples, gen)
         return self.adapter.decode(ctx, z)
 
     @torch.no_grad()

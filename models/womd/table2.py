@@ -28,7 +28,7 @@ import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, Protocol, cast
 
 import numpy as np
 import torch
@@ -43,8 +43,10 @@ from models.evaluation import (
     compute_risk_error,
     mean_and_stderr,
 )
+from models.latent.energy import energy_distance, energy_score, split_half_energy_distance
+from models.latent.mixture import Generators
 from models.risk import cvar
-from models.womd.forecast_api import Forecaster, make_generator
+from models.womd.forecast_api import Forecaster
 from models.womd.futures_truth import FuturesIndex, join_truth
 from models.womd.metrics import (
     compute_mc_cvar_error,
@@ -58,13 +60,24 @@ from models.womd.metrics import (
 from preprocess.data.loader import PREDICTED_ROW, SampleBatch
 from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
 
-BASE_COLUMNS: Final[tuple[str, ...]] = ("min_fde", "fde", "risk_error", "risk_abs_error")
+BASE_COLUMNS: Final[tuple[str, ...]] = (
+    "min_fde", "fde", "risk_error", "risk_abs_error", "energy_score", "energy_score_final",
+)  # fmt: skip
 TRUTH_COLUMNS: Final[tuple[str, ...]] = (
     "true_cvar", "rap_true_error", "rap_true_abs_error", "cvae_true_error",
     "cvae_true_abs_error", "reference_true_error", "reference_true_abs_error",
+    "energy_distance", "energy_distance_final",
 )  # fmt: skip
-CURVE_SEED_OFFSET: Final[int] = 1_000_033
-"""The risk-vs-samples curves draw from seed + this, apart from the table's own draws."""
+STREAM_UNBIASED: Final[int] = 1
+"""Stream of the unbiased samples of minFDE, FDE(1), the energy score and energy distance."""
+STREAM_REFERENCE: Final[int] = 2
+"""Stream of the reference's unbiased samples."""
+STREAM_CVAE_TRUTH: Final[int] = 3
+"""Stream of the unbiased samples of the CVAE's Monte-Carlo CVaR against the truth."""
+STREAM_RAP: Final[int] = 4
+"""Stream of the biased samples, one per sigma (the sigma is part of the seed)."""
+STREAM_CURVE: Final[int] = 5
+"""Stream of the risk-vs-samples curves (`--plot`)."""
 MODEL_CV: Final[str] = "constant velocity"
 MODEL_CVAE: Final[str] = "unbiased CVAE"
 MODEL_RAP: Final[str] = "RAP"
@@ -73,6 +86,15 @@ EXCLUSION_RULE: Final[str] = (
     "agents whose final ground-truth step is invalid are excluded from every column "
     "(as WOMD's official motion metrics skip them)"
 )
+
+
+class _RowSeeded(Protocol):
+    """The forecaster's ``sample`` with one generator per scene (WomdForecaster's)."""
+
+    def sample(self, ctx: Any, batch: Any, num_samples: int,
+               sigma: float | Tensor | None = None, generator: Generators = None) -> Tensor:
+        """(B, S, 80, 2) forecasts, row b's latents drawn from generator b."""
+        ...
 
 
 @dataclass
@@ -85,7 +107,11 @@ class Table2Config:
         risk_samples: biased samples whose mean cost estimates the risk (4 in the paper).
         reference_samples: unbiased samples of the reference CVaR (256 by default).
         batch_size: scenes per forward pass.
-        seed: seed of every latent draw.
+        seed: seed of every latent draw. Each column group draws from its own stream, and
+            every scene from its own generator in it, seeded from (seed, stream, sigma, the
+            scene's position in the data): a cell depends only on the data, the pair, the
+            seed and its own options, not on ``--futures``, ``--plot``, ``--batch-size`` or
+            the other sigmas (:func:`scene_generators`).
         plot: also compute the risk-error-vs-number-of-samples curves and figure.
         curve_max_samples: largest number of samples of the curves.
         curve_max_scenes: the curves use the first this-many evaluated scenes.
@@ -169,7 +195,9 @@ def column_titles(config: Table2Config, with_truth: bool) -> dict[str, str]:
     """Column key -> title, with the sample counts of the config."""
     k, r = config.min_fde_samples, config.risk_samples
     titles = {"min_fde": f"minFDE({k})", "fde": "FDE(1)", "risk_error": f"risk error({r})",
-              "risk_abs_error": f"risk abs error({r})"}
+              "risk_abs_error": f"risk abs error({r})",
+              "energy_score": f"energy score({k})",
+              "energy_score_final": f"energy score final({k})"}
     if with_truth:
         titles |= {"true_cvar": "true CVaR", "rap_true_error": f"RAP error vs true({r})",
                    "rap_true_abs_error": f"RAP abs error vs true({r})",
@@ -177,7 +205,9 @@ def column_titles(config: Table2Config, with_truth: bool) -> dict[str, str]:
                    "cvae_true_abs_error": f"CVAE CVaR abs error vs true({r})",
                    "reference_true_error": f"reference({config.reference_samples}) error vs true",
                    "reference_true_abs_error":
-                       f"reference({config.reference_samples}) abs error vs true"}
+                       f"reference({config.reference_samples}) abs error vs true",
+                   "energy_distance": f"energy distance({k})",
+                   "energy_distance_final": f"energy distance final({k})"}
     return titles
 
 
@@ -212,6 +242,32 @@ def _rap_key(sigma: float) -> str:
     return f"{sigma:g}"
 
 
+def scene_generators(seed: int, stream: int, first_index: int, n: int,
+                     sigma: float | None = None) -> list[torch.Generator]:
+    """One CPU generator per scene, seeded from (seed, stream, sigma, scene index).
+
+    Args:
+        seed: the evaluation's seed.
+        stream: the column group (``STREAM_*``).
+        first_index: position in the data (scenes read so far) of the batch's first scene.
+        n: scenes in the batch.
+        sigma: the RAP row's risk level (None for the unbiased streams).
+    """
+    sigma_code = 0 if sigma is None else 1 + int(round(float(sigma) * 1_000_000))
+    out = []
+    for i in range(first_index, first_index + n):
+        state = np.random.SeedSequence([int(seed) & 0xFFFFFFFF, stream, sigma_code, i]
+                                       ).generate_state(2, np.uint32)
+        out.append(torch.Generator().manual_seed(int(state[0]) << 31 ^ int(state[1])))
+    return out
+
+
+def _truth_all_valid(batch: SampleBatch) -> np.ndarray:
+    """(B,) True where every future step of the predicted agent is valid."""
+    valid = np.asarray(batch.agent_valid[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:])
+    return np.asarray(valid.all(-1), bool)
+
+
 @torch.no_grad()
 def evaluate_table2(
     forecaster: Forecaster,
@@ -236,15 +292,14 @@ def evaluate_table2(
     """
     if not forecaster.has_biaser:
         raise ValueError("--biaser: Table 2's RAP rows need a trained biased encoder")
-    generator = make_generator(forecaster.device, config.seed)
-    # The curves draw from their own stream, so that --plot leaves every table cell as it is.
-    curve_generator = make_generator(forecaster.device, config.seed + CURVE_SEED_OFFSET)
     counts = Table2Counts()
     col = _Collector()
     curve_parts: dict[str, dict[str, list[Tensor]]] = {}
     counts_axis = sample_counts(config.curve_max_samples)
+    sampler = cast(_RowSeeded, forecaster)
     for batch in tqdm(batches, desc="table 2", unit="batch", total=total_batches,
                       disable=not progress, file=sys.stderr, leave=False):
+        first = counts.scenes_read
         counts.scenes_read += len(batch)
         keep = has_valid_final_step(
             torch.from_numpy(np.asarray(batch.agent_valid[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:]))
@@ -252,23 +307,39 @@ def evaluate_table2(
         counts.excluded_no_final_step += int((~keep).sum())
         if not keep.any():
             continue
+        positions = first + np.flatnonzero(keep)
         sub = select(batch, keep)
         counts.evaluated += len(sub)
         tb = sub.to(forecaster.device)
         gt = tb.agent_states[:, PREDICTED_ROW, WOMD_NUM_PAST_STEPS:, :2].float()
+        whole = torch.from_numpy(_truth_all_valid(sub)).to(forecaster.device)
         ctx = forecaster.encode(tb)
 
-        def draw(n: int, sigma: float | None, tb: Any = tb, ctx: Any = ctx,
-                 gen: torch.Generator = generator) -> Tensor:
-            return forecaster.sample(ctx, tb, n, sigma=sigma, generator=gen).float()
+        def gens(stream: int, sigma: float | None = None,
+                 positions: np.ndarray = positions) -> list[torch.Generator]:
+            return [scene_generators(config.seed, stream, int(i), 1, sigma)[0]
+                    for i in positions]
+
+        def draw(n: int, sigma: float | None, gen: list[torch.Generator], tb: Any = tb,
+                 ctx: Any = ctx) -> Tensor:
+            return sampler.sample(ctx, tb, n, sigma=sigma, generator=gen).float()
+
+        def add_scores(row: str, samples: Tensor, gt: Tensor = gt,
+                       whole: Tensor = whole) -> None:
+            col.add(row, "energy_score_final", energy_score(samples[:, :, -1:], gt[:, -1:]))
+            if bool(whole.any()):
+                col.add(row, "energy_score", energy_score(samples[whole], gt[whole]))
 
         cv = constant_velocity_batch(tb)[:, None].float()
         col.add(MODEL_CV, "min_fde", compute_min_fde(cv, gt))
         col.add(MODEL_CV, "fde", compute_fde(cv, gt))
-        unbiased = draw(config.min_fde_samples, None)
+        add_scores(MODEL_CV, cv)
+        unbiased = draw(config.min_fde_samples, None, gens(STREAM_UNBIASED))
         col.add(MODEL_CVAE, "min_fde", compute_min_fde(unbiased, gt))
         col.add(MODEL_CVAE, "fde", compute_fde(unbiased, gt))
-        reference_costs = forecaster.cost(tb, draw(config.reference_samples, None)).double()
+        add_scores(MODEL_CVAE, unbiased)
+        reference_costs = forecaster.cost(
+            tb, draw(config.reference_samples, None, gens(STREAM_REFERENCE))).double()
 
         has_truth = None
         if futures is not None:
@@ -279,25 +350,40 @@ def evaluate_table2(
             has_truth = torch.from_numpy(join.has_truth).to(forecaster.device)
             true_futures = torch.from_numpy(join.futures_xy_m).to(forecaster.device).float()
             true_costs = forecaster.cost(tb, true_futures).double()[has_truth]
-            cvae_costs = forecaster.cost(tb, draw(config.risk_samples, None)).double()[has_truth]
+            cvae_costs = forecaster.cost(
+                tb, draw(config.risk_samples, None, gens(STREAM_CVAE_TRUTH))).double()[has_truth]
             # The simulator as a forecaster (its first 16 futures): the floor of minFDE and
             # FDE(1) on this data, which tells how far the CVAE's distribution is from the truth.
             if bool(has_truth.any()):
-                oracle = true_futures[has_truth][:, : config.min_fde_samples]
+                truth = true_futures[has_truth]
+                oracle = truth[:, : config.min_fde_samples]
                 col.add(MODEL_TRUTH, "min_fde", compute_min_fde(oracle, gt[has_truth]))
                 col.add(MODEL_TRUTH, "fde", compute_fde(oracle, gt[has_truth]))
+                add_scores(MODEL_TRUTH, oracle, gt[has_truth], whole[has_truth])
+                for row, samples in ((MODEL_CV, cv), (MODEL_CVAE, unbiased)):
+                    col.add(row, "energy_distance",
+                            energy_distance(samples[has_truth], truth))
+                    col.add(row, "energy_distance_final",
+                            energy_distance(samples[has_truth][:, :, -1:], truth[:, :, -1:]))
+                # The floor: the simulator against itself, two disjoint halves of its futures.
+                col.add(MODEL_TRUTH, "energy_distance", split_half_energy_distance(truth))
+                col.add(MODEL_TRUTH, "energy_distance_final",
+                        split_half_energy_distance(truth[:, :, -1:]))
 
         want_curve = config.plot and counts.evaluated - len(sub) < config.curve_max_scenes
         if want_curve:
+            curve_gens = gens(STREAM_CURVE)
             curve_unbiased = forecaster.cost(
-                tb, draw(config.curve_max_samples, None, gen=curve_generator)).double()
+                tb, draw(config.curve_max_samples, None, curve_gens)).double()
 
         for sigma in config.sigmas:
             key = _rap_key(sigma)
-            biased = draw(config.min_fde_samples, sigma)
+            rap_gens = gens(STREAM_RAP, sigma)
+            biased = draw(config.min_fde_samples, sigma, rap_gens)
             col.add(key, "min_fde", compute_min_fde(biased, gt))
             col.add(key, "fde", compute_fde(biased, gt))
-            biased_costs = forecaster.cost(tb, draw(config.risk_samples, sigma)).double()
+            add_scores(key, biased)
+            biased_costs = forecaster.cost(tb, draw(config.risk_samples, sigma, rap_gens)).double()
             reference = cvar(reference_costs, sigma)
             err = compute_risk_error(biased_costs, reference)
             col.add(key, "risk_error", err)
@@ -318,7 +404,7 @@ def evaluate_table2(
                 col.add(key, "reference_true_abs_error", ref_err.abs())
             if want_curve:
                 curve_biased = forecaster.cost(
-                    tb, draw(config.curve_max_samples, sigma, gen=curve_generator))
+                    tb, draw(config.curve_max_samples, sigma, gens(STREAM_CURVE, sigma)))
                 curves = risk_error_curves(curve_biased.double(), curve_unbiased, reference,
                                            sigma, counts_axis)
                 for label, errors in curves.items():

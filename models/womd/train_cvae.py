@@ -22,7 +22,9 @@ from torch import Tensor, nn
 
 from models.cost import TTCCostConfig
 from models.evaluation import compute_fde, compute_min_fde
+from models.latent.energy import energy_score
 from models.latent.gaussian import sample_diag_gaussian
+from models.latent.mixture import GaussianMixture, draw
 from models.training.checkpoint import LAST_NAME, CheckpointError
 from models.training.config_io import to_jsonable
 from models.training.distributed import (
@@ -39,7 +41,7 @@ from models.training.trainer import (
     TrainResult,
     seeded_setup,
 )
-from models.womd.config import FAMILY, ReconForm, WomdPreset
+from models.womd.config import FAMILY, CVAESelection, ReconForm, WomdPreset
 from models.womd.cvae import WomdCVAE, format_part_sizes
 from models.womd.features import row_future
 from models.womd.scene_cost import womd_cost_config
@@ -173,29 +175,44 @@ def mean_over_ranks(metrics: dict[str, float], ctx: DistContext) -> dict[str, fl
 def forecast_metrics(cvae: WomdCVAE, batches: Iterator[IndexedBatch], n_samples: int,
                      generator: torch.Generator, device: torch.device,
                      max_batches: int | None, ctx: DistContext) -> dict[str, float]:
-    """minFDE(n) and FDE(1) of unbiased samples over agents with a valid final step.
+    """minFDE(n), FDE(1) and energy scores of unbiased samples over agents with a valid final step.
 
-    Agents whose last future step is invalid are left out (as WOMD's official metrics do)
-    and counted in ``excluded``. Sums are added over ranks.
+    The energy scores (``energy_score`` over whole trajectories, ``energy_score_final`` on
+    final positions; `models.latent.energy`, a proper scoring rule) are of the same n
+    samples against the one recorded future; a whole trajectory counts only for agents
+    whose 80 future steps are all valid. Agents whose last future step is invalid are left
+    out (as WOMD's official metrics do) and counted in ``excluded``. Sums are added over
+    ranks.
     """
-    sums = torch.zeros(4, dtype=torch.float64)  # min_fde, fde, counted, excluded
+    # min_fde, fde, counted, excluded, es_final, es_traj, counted_traj
+    sums = torch.zeros(7, dtype=torch.float64)
     for i, indexed in enumerate(batches):
         if max_batches is not None and i >= max_batches:
             break
         batch = indexed.batch.to(device)
         encoding = cvae.encode(batch)
-        mu, logvar = cvae.prior(encoding)
-        samples = cvae.decode(encoding, sample_diag_gaussian(mu, logvar, n_samples, generator))
+        prior = cvae.prior(encoding)
+        z = (draw(prior, n_samples, generator) if isinstance(prior, GaussianMixture)
+             else sample_diag_gaussian(prior[0], prior[1], n_samples, generator))
+        samples = cvae.decode(encoding, z)
         future, valid = row_future(batch, PREDICTED_ROW)
         keep = valid[:, -1]
         if bool(keep.any()):
-            sums[0] += float(compute_min_fde(samples[keep].float(), future[keep]).sum())
-            sums[1] += float(compute_fde(samples[keep].float(), future[keep]).sum())
+            kept = samples[keep].float()
+            sums[0] += float(compute_min_fde(kept, future[keep]).sum())
+            sums[1] += float(compute_fde(kept, future[keep]).sum())
+            sums[4] += float(energy_score(kept[:, :, -1:], future[keep][:, -1:]).sum())
+        whole = valid.all(-1)
+        if bool(whole.any()):
+            sums[5] += float(energy_score(samples[whole].float(), future[whole]).sum())
         sums[2] += float(keep.sum())
         sums[3] += float((~keep).sum())
+        sums[6] += float(whole.sum())
     sums = all_reduce_sum(sums, ctx)
     count = max(float(sums[2]), 1.0)
     return {f"min_fde_{n_samples}": float(sums[0]) / count, "fde_1": float(sums[1]) / count,
+            "energy_score_final": float(sums[4]) / count,
+            "energy_score": float(sums[5]) / max(float(sums[6]), 1.0),
             "agents": float(sums[2]), "excluded": float(sums[3])}
 
 
@@ -294,7 +311,7 @@ def train_womd_cvae(
     progress: bool = True,
     device: str | torch.device | None = None,
 ) -> TrainResult:
-    """Train the WOMD CVAE; writes last.pt, best.pt (by val minFDE), config.json, metrics.
+    """Train the WOMD CVAE; writes last.pt, best.pt (by ``cvae.selection``), config, metrics.
 
     Args:
         preset: resolved WOMD preset.
@@ -316,7 +333,8 @@ def train_womd_cvae(
     task = WomdCVAETask(preset, train, val, ctx)
     if ctx.is_main:
         print(f"CVAE {format_part_sizes(task.cvae.part_sizes())}", file=sys.stderr, flush=True)
-    trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_min_fde_{cfg.val_samples}",
+    metric = CVAESelection(cfg.selection).metric(cfg.val_samples)
+    trainer_cfg = trainer_config(cfg, Path(out_dir), f"val_{metric}",
                                  ("cvae.epochs", RUN_FIELDS), progress, ctx)
     resolved = cvae_resolved_config(preset, cost, data, val_data, ctx.world_size)
     quiet = None if ctx.is_main else (lambda message: None)  # rank 0 alone logs
