@@ -20,6 +20,7 @@ from models.didactic.cvae import Context, DidacticCVAE
 from models.didactic.data import TrajectoryData
 from models.didactic.scene_cost import forecast_costs
 from models.latent.gaussian import LatentSampling
+from models.latent.mixture import LatentDist
 
 
 @dataclass
@@ -79,16 +80,16 @@ class DidacticAdapter:
         """Encode the pedestrian past once (the CVAE's context, with its inferred prior)."""
         return self.cvae.encode_context(batch.agent_past)
 
-    def prior(self, ctx: Context) -> tuple[Tensor, Tensor]:
-        """Inferred prior (B, 2) mean and log-variance."""
-        return ctx.prior_mu, ctx.prior_logvar
+    def prior(self, ctx: Context) -> LatentDist:
+        """Inferred prior: (B, D) mean and log-variance, or the mixture."""
+        return ctx.prior
 
     def decode(self, ctx: Context, z: Tensor) -> Tensor:
         """(B, S, 2) latents -> (B, S, 45, 2) pedestrian futures, world frame."""
         return self.cvae.decode(ctx, z)
 
-    def biased(self, ctx: Context, batch: SceneBatch, sigma: Tensor) -> tuple[Tensor, Tensor]:
-        """Biased Gaussian conditioned on sigma and the robot's future."""
+    def biased(self, ctx: Context, batch: SceneBatch, sigma: Tensor) -> LatentDist:
+        """Biased latent (the prior's form) conditioned on sigma and the robot's future."""
         if self.biaser is None:
             raise ValueError("DidacticAdapter: no biased encoder given")
         return self.biaser(ctx, sigma, batch.robot_future)

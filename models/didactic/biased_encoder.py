@@ -14,7 +14,8 @@ from torch import Tensor, nn
 
 from models.didactic.config import ModelConfig
 from models.didactic.cvae import Context
-from models.latent.networks import GaussianEncoder
+from models.latent.mixture import GaussianMixture, LatentDist, LatentKind, shift_mixture
+from models.latent.networks import GaussianEncoder, MixtureEncoder
 
 
 class BiasedEncoder(nn.Module):
@@ -27,19 +28,29 @@ class BiasedEncoder(nn.Module):
         self.residual = residual
         self.sigma_gate = sigma_gate
         in_dim = 2 * config.past_steps + 1 + 2 * config.future_steps
-        self.encoder = GaussianEncoder(in_dim, config.latent_dim, config.hidden_dim,
-                                       config.hidden_layers, config.min_logvar,
-                                       config.max_logvar)
+        self.encoder: nn.Module
+        if config.latent == LatentKind.MIXTURE:
+            # Residual: offsets of every component's logit, mean and log-variance (unclamped;
+            # the sum is clamped), so the biased mixture can move weight between components.
+            bounds = (-1e9, 1e9) if residual else (config.min_logvar, config.max_logvar)
+            self.encoder = MixtureEncoder(in_dim, config.components, config.latent_dim,
+                                          config.hidden_dim, config.hidden_layers, *bounds)
+        else:
+            self.encoder = GaussianEncoder(in_dim, config.latent_dim, config.hidden_dim,
+                                           config.hidden_layers, config.min_logvar,
+                                           config.max_logvar)
         if residual:
-            last = self.encoder.mlp[-1]
+            mlp = self.encoder.mlp
+            assert isinstance(mlp, nn.Sequential)
+            last = mlp[-1]
             assert isinstance(last, nn.Linear)
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
 
     def forward(
         self, context: Context, sigma: Tensor, robot_future_m: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        """Biased latent distribution.
+    ) -> LatentDist:
+        """Biased latent distribution (a mixture for a mixture-latent CVAE).
 
         Args:
             context: the CVAE's encoded scenes (batch B).
@@ -54,7 +65,16 @@ class BiasedEncoder(nn.Module):
             [context.past_features, sigma.to(robot.dtype).unsqueeze(-1), robot.flatten(1)],
             dim=-1,
         )
-        mu, logvar = self.encoder(features)
+        out = self.encoder(features)
+        if isinstance(out, GaussianMixture):
+            if not self.residual:
+                return out
+            assert context.prior_mixture is not None
+            gate = (sigma.to(out.mu.dtype) if self.sigma_gate
+                    else torch.ones_like(sigma, dtype=out.mu.dtype))
+            return shift_mixture(context.prior_mixture, out, gate, self.config.min_logvar,
+                                 self.config.max_logvar)
+        mu, logvar = out
         if not self.residual:
             return mu, logvar
         # Residual form: an offset to the inferred prior (see BiaserTrainConfig.residual),

@@ -78,6 +78,10 @@ class ModelConfig:
             carries the pedestrian's pace) at a scale near 1.
         step_scale_m: divides the displacements of ``past_encoding`` "displacements" (0.2 m =
             one fast step of 2 m/s at 10 Hz).
+        latent: "gaussian" (the paper's diagonal Gaussian, default) or "mixture" (a
+            categorical over ``components``, each with a diagonal Gaussian of ``latent_dim``;
+            `models.latent.mixture`).
+        components: K, the number of mixture components (1 for the Gaussian).
     """
 
     hidden_dim: int = 64
@@ -91,8 +95,13 @@ class ModelConfig:
     max_logvar: float = 6.0
     past_encoding: PastEncoding = PastEncoding.POSITIONS
     step_scale_m: float = 0.2
+    latent: str = "gaussian"
+    components: int = 1
 
     def __post_init__(self) -> None:
+        from models.latent.mixture import check_components
+
+        check_components(self.latent, self.components, "model.components")
         _coerce_enum(self, "past_encoding", PastEncoding, "model.past_encoding")
         _positive("model.step_scale_m", self.step_scale_m)
         if self.past_encoding is PastEncoding.DISPLACEMENTS and self.past_steps < 2:

@@ -19,7 +19,17 @@ from torch import Tensor, nn
 
 from models.didactic.config import ModelConfig, PastEncoding
 from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
-from models.latent.networks import MLP, GaussianEncoder
+from models.latent.mixture import (
+    GaussianMixture,
+    Generators,
+    LatentDist,
+    LatentKind,
+    draw,
+    draw_per_component,
+    kl_joint,
+    moments,
+)
+from models.latent.networks import MLP, GaussianEncoder, MixtureEncoder
 
 
 @dataclass
@@ -29,14 +39,23 @@ class Context:
     Attributes:
         origin_m: (B, 2) pedestrian's current position (world frame).
         past_features: (B, past_steps * 2) normalised, flattened pedestrian past.
-        prior_mu: (B, D) mean of the inferred prior q_phi1(z | x).
-        prior_logvar: (B, D) log-variance of the inferred prior.
+        prior_mu: (B, D) mean of the inferred prior q_phi1(z | x) (a mixture's mean).
+        prior_logvar: (B, D) log-variance of the inferred prior (a mixture's total).
+        prior_mixture: the inferred prior of a mixture-latent CVAE, else None.
     """
 
     origin_m: Tensor
     past_features: Tensor
     prior_mu: Tensor
     prior_logvar: Tensor
+    prior_mixture: GaussianMixture | None = None
+
+    @property
+    def prior(self) -> LatentDist:
+        """The inferred prior in its own form: (mu, logvar) or the mixture."""
+        if self.prior_mixture is not None:
+            return self.prior_mixture
+        return self.prior_mu, self.prior_logvar
 
 
 class DidacticCVAE(nn.Module):
@@ -49,9 +68,18 @@ class DidacticCVAE(nn.Module):
         future_dim = 2 * config.future_steps
         args = (config.latent_dim, config.hidden_dim, config.hidden_layers,
                 config.min_logvar, config.max_logvar)
-        self.prior_encoder = GaussianEncoder(past_dim, *args)
-        self.posterior_encoder = GaussianEncoder(past_dim + future_dim, *args)
-        self.decoder = MLP(past_dim + config.latent_dim, future_dim, config.hidden_dim,
+        self.is_mixture = config.latent == LatentKind.MIXTURE
+        self.prior_encoder: nn.Module
+        self.posterior_encoder: nn.Module
+        if self.is_mixture:
+            self.prior_encoder = MixtureEncoder(past_dim, config.components, *args)
+            self.posterior_encoder = MixtureEncoder(past_dim + future_dim, config.components,
+                                                    *args)
+        else:
+            self.prior_encoder = GaussianEncoder(past_dim, *args)
+            self.posterior_encoder = GaussianEncoder(past_dim + future_dim, *args)
+        latent_size = config.latent_dim + (config.components if self.is_mixture else 0)
+        self.decoder = MLP(past_dim + latent_size, future_dim, config.hidden_dim,
                            config.hidden_layers)
 
     # -- frames ---------------------------------------------------------------------------
@@ -85,10 +113,14 @@ class DidacticCVAE(nn.Module):
         """
         origin = agent_past_m[:, -1]
         features = self.past_encoding(agent_past_m)
-        mu, logvar = self.prior_encoder(features)
+        prior = self.prior_encoder(features)
+        if isinstance(prior, GaussianMixture):
+            mean, logvar = moments(prior)
+            return Context(origin, features, mean, logvar, prior)
+        mu, logvar = prior
         return Context(origin, features, mu, logvar)
 
-    def encode_posterior(self, context: Context, agent_future_m: Tensor) -> tuple[Tensor, Tensor]:
+    def encode_posterior(self, context: Context, agent_future_m: Tensor) -> LatentDist:
         """Posterior q_phi2(z | x, y): (B, future_steps, 2) future -> mu, logvar (B, D)."""
         future = self.agent_features(agent_future_m, context.origin_m)
         return self.posterior_encoder(torch.cat([context.past_features, future], dim=-1))
@@ -111,9 +143,12 @@ class DidacticCVAE(nn.Module):
         return context.origin_m[:, None, None, :] + traj * self.config.agent_scale_m
 
     def sample_prior(
-        self, context: Context, n_samples: int, generator: torch.Generator | None = None
+        self, context: Context, n_samples: int, generator: Generators = None
     ) -> Tensor:
         """(B, n_samples, future_steps, 2) unbiased forecasts from the inferred prior."""
+        if context.prior_mixture is not None or not (
+                generator is None or isinstance(generator, torch.Generator)):
+            return self.decode(context, draw(context.prior, n_samples, generator))
         z = sample_diag_gaussian(context.prior_mu, context.prior_logvar, n_samples, generator)
         return self.decode(context, z)
 
@@ -143,7 +178,23 @@ class DidacticCVAE(nn.Module):
             The scalar loss and a dict of detached scalars (``recon_m2``, ``kl``).
         """
         context = self.encode_context(agent_past_m)
-        mu_q, logvar_q = self.encode_posterior(context, agent_future_m)
+        post = self.encode_posterior(context, agent_future_m)
+        if isinstance(post, GaussianMixture) and context.prior_mixture is not None:
+            # Exact in the component (one sample per component, weighted by q(c | x, y));
+            # the KL of the joint (c, z) is exact (models.latent.mixture).
+            z, weights = draw_per_component(post, 1, generator)
+            pred_k = self.decode(context, z)
+            recon_k = ((pred_k - agent_future_m.unsqueeze(1)) ** 2).sum(-1).mean(-1)
+            recon_mix = (weights * recon_k).sum(-1)
+            kl_cat, kl_cont = kl_joint(post, context.prior_mixture)
+            kl_free_mix = (torch.clamp(kl_cont.mean(0), min=free_bits).sum()
+                           + torch.clamp(kl_cat.mean(), min=free_bits))
+            loss_mix = recon_mix.mean() + kl_weight * kl_free_mix
+            kl_total = kl_cat + kl_cont.sum(-1)
+            return loss_mix, {"recon_m2": recon_mix.mean().detach(),
+                              "kl": kl_total.mean().detach()}
+        assert not isinstance(post, GaussianMixture)
+        mu_q, logvar_q = post
         z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
         pred = self.decode(context, z)[:, 0]
         recon = ((pred - agent_future_m) ** 2).sum(-1).mean(-1)

@@ -18,7 +18,7 @@ from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData
 from models.didactic.scene_cost import forecast_costs
-from models.latent.gaussian import sample_diag_gaussian
+from models.latent.mixture import sample_latent
 from models.risk import cvar, cvar_from_sorted
 from rapio.atomic import atomic_path
 
@@ -64,12 +64,11 @@ def plot_travel_histogram(
     g = torch.Generator().manual_seed(seed)
     one = slice(0, 1)
     context = cvae.encode_context(episodes.agent_past[one])
-    mu_b, logvar_b = biaser(context, torch.tensor([sigma]), episodes.robot_future[one])
+    biased_dist = biaser(context, torch.tensor([sigma]), episodes.robot_future[one])
     predictions = {
         "ground truth": episodes.agent_future.unsqueeze(0),  # (1, N, T, 2), pasts differ
         "unbiased CVAE": cvae.sample_prior(context, n_samples, g),
-        f"RAP sigma={sigma:g}": cvae.decode(context, sample_diag_gaussian(mu_b, logvar_b,
-                                                                          n_samples, g)),
+        f"RAP sigma={sigma:g}": cvae.decode(context, sample_latent(biased_dist, n_samples, g)),
     }
     start = episodes.agent_past[:, 0]
     results: dict[str, Any] = {"scene": scene, "sigma": sigma, "n": n_samples, "panels": {}}
@@ -141,8 +140,8 @@ def plot_risk_vs_samples(
         for start in range(0, n, 64):
             sl = slice(start, start + 64)
             context = cvae.encode_context(data.agent_past[sl])
-            mu_b, logvar_b = biaser(context, sigma_t[sl], data.robot_future[sl])
-            futures = cvae.decode(context, sample_diag_gaussian(mu_b, logvar_b, max_samples, g))
+            biased_dist = biaser(context, sigma_t[sl], data.robot_future[sl])
+            futures = cvae.decode(context, sample_latent(biased_dist, max_samples, g))
             biased_costs.append(forecast_costs(data.agent_past[sl], futures,
                                                data.robot_past[sl], data.robot_future[sl],
                                                cost_config))
@@ -190,6 +189,9 @@ def plot_latent(
 
     if cvae.config.latent_dim != 2:
         raise ValueError(f"latent map needs latent_dim 2, got {cvae.config.latent_dim}")
+    if cvae.is_mixture:
+        raise ValueError("latent map: drawn for the Gaussian latent only, this CVAE has a "
+                         "mixture latent")
     episodes = _scene(scene, 1, seed)
     context = cvae.encode_context(episodes.agent_past)
     mu, std = context.prior_mu[0], torch.exp(0.5 * context.prior_logvar[0])

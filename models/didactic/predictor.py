@@ -16,7 +16,7 @@ from torch import Tensor
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.checkpoints import load_biaser, load_cvae
 from models.didactic.cvae import DidacticCVAE
-from models.latent.gaussian import sample_diag_gaussian
+from models.latent.mixture import sample_latent
 from models.training.checkpoint import BEST_NAME, check_config
 
 
@@ -69,13 +69,12 @@ class CVAEPredictor:
         agent_past = agent_past.float()
         context = self.cvae.encode_context(agent_past)
         if sigma is None:
-            mu, logvar = context.prior_mu, context.prior_logvar
+            dist = context.prior
         else:
             if self.biaser is None:
                 raise ValueError("sigma given but no biaser loaded (pass biaser_dir)")
             if not 0.0 <= sigma <= 1.0:
                 raise ValueError(f"sigma must lie in [0, 1], got {sigma}")
             sigmas = torch.full((agent_past.shape[0],), float(sigma))
-            mu, logvar = self.biaser(context, sigmas, robot_plan.float())
-        z = sample_diag_gaussian(mu, logvar, n_samples, self.generator)
-        return self.cvae.decode(context, z)
+            dist = self.biaser(context, sigmas, robot_plan.float())
+        return self.cvae.decode(context, sample_latent(dist, n_samples, self.generator))

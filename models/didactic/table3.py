@@ -34,7 +34,7 @@ from models.evaluation import (
     compute_risk_error,
     mean_and_stderr,
 )
-from models.latent.gaussian import sample_diag_gaussian
+from models.latent.mixture import LatentDist, sample_latent
 from models.risk import cvar_from_sorted
 from models.training.config_io import to_jsonable
 from rapio.atomic import atomic_write_json, atomic_write_text
@@ -121,14 +121,13 @@ def evaluate_table3(
         past, future = data.agent_past[sl], data.agent_future[sl]
         context = cvae.encode_context(past)
         n = past.shape[0]
-        dists = {"unbiased": (context.prior_mu, context.prior_logvar)}
+        dists: dict[str, LatentDist] = {"unbiased": context.prior}
         for sigma in cfg.sigmas:
             dists[f"{sigma:g}"] = biaser(context, torch.full((n,), float(sigma)),
                                          data.robot_future[sl])
-        for key, (mu, logvar) in dists.items():
-            def draw(k: int, mu: Tensor = mu, logvar: Tensor = logvar,
-                     context: Context = context) -> Tensor:
-                return cvae.decode(context, sample_diag_gaussian(mu, logvar, k, generator))
+        for key, dist in dists.items():
+            def draw(k: int, dist: LatentDist = dist, context: Context = context) -> Tensor:
+                return cvae.decode(context, sample_latent(dist, k, generator))
 
             add(key, "min_fde", compute_min_fde(draw(cfg.min_fde_samples), future))
             add(key, "fde", compute_fde(draw(cfg.fde_samples), future))

@@ -354,3 +354,22 @@ def kl_latent(q: LatentDist, p: LatentDist) -> Tensor:
 def weighted_mean(values: Tensor, weights: Tensor | None) -> Tensor:
     """(B, S) values -> (B,) their mean, weighted when weights are given."""
     return values.mean(-1) if weights is None else (values * weights.to(values.dtype)).sum(-1)
+
+
+def moments(mix: GaussianMixture) -> tuple[Tensor, Tensor]:
+    """Mean (B, D) and log of the total variance (B, D) of a mixture's z-marginal."""
+    w = mix.weights().unsqueeze(-1)
+    mu = _at_least_float(mix.mu)
+    mean = (w * mu).sum(1)
+    second = (w * (_at_least_float(mix.logvar).exp() + mu ** 2)).sum(1)
+    return mean, torch.log((second - mean ** 2).clamp(min=1e-12))
+
+
+def sample_latent(dist: LatentDist, n_samples: int,
+                  generator: torch.Generator | None = None) -> Tensor:
+    """i.i.d. latents of either form; the Gaussian exactly as ``sample_diag_gaussian`` draws."""
+    if isinstance(dist, GaussianMixture):
+        return draw_mixture(dist, n_samples, generator)
+    from models.latent.gaussian import sample_diag_gaussian
+
+    return sample_diag_gaussian(dist[0], dist[1], n_samples, generator)

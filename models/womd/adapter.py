@@ -16,7 +16,7 @@ import torch
 from torch import Tensor
 
 from models.cost import TTCCostConfig
-from models.latent.mixture import GaussianMixture, LatentDist
+from models.latent.mixture import GaussianMixture, LatentDist, moments
 from models.womd.cvae import WomdCVAE
 from models.womd.encoders import SceneEncoding
 from models.womd.scene_cost import forecast_costs
@@ -50,14 +50,6 @@ class WomdContext:
         if self.prior_mixture is not None:
             return self.prior_mixture
         return self.prior_mu, self.prior_logvar
-
-
-def moments(mix: GaussianMixture) -> tuple[Tensor, Tensor]:
-    """Mean (B, D) and log of the total variance (B, D) of a mixture's z-marginal."""
-    w = mix.weights().unsqueeze(-1)
-    mean = (w * mix.mu.float()).sum(1)
-    second = (w * (mix.logvar.float().exp() + mix.mu.float() ** 2)).sum(1)
-    return mean, torch.log((second - mean ** 2).clamp(min=1e-12))
 
 
 class WomdAdapter:

@@ -18,11 +18,13 @@ from models.algorithm1 import (
     Algorithm1Config,
     BiaserSelection,
     algorithm1_step,
+    biased_mean_cost,
     penalty_weights,
     unbiased_sorted_costs,
     validate_risk,
 )
 from models.latent.gaussian import LatentSampling
+from models.latent.mixture import GaussianMixture, shift_mixture
 from models.objectives import PenaltySchedule, RhoForm, SigmaSampler
 from models.risk import cvar
 
@@ -214,3 +216,82 @@ def test_step_under_bf16_autocast_computes_the_loss_in_float32() -> None:
     plain = algorithm1_step(adapter, torch.arange(3), CACHE, config, 1,
                             torch.Generator().manual_seed(2))
     assert float(step.loss) == pytest.approx(float(plain.loss), rel=0.05, abs=0.05)
+
+
+class MixtureStubAdapter:
+    """A mixture latent (K = 3, D = 1) whose decoded cost is the component's cost plus z.
+
+    The prior puts weights (0.5, 0.3, 0.2) on components of mean 0; the biased encoder
+    adds sigma x (fixed logit offsets, fixed mean shift) with a tiny variance, so the biased
+    mean cost has the closed form sum_c pi_b,c (cost_c + shift_c).
+    """
+
+    COSTS = torch.tensor([0.0, 1.0, 5.0])
+
+    def __init__(self, delta_logits: Tensor, shift: Tensor) -> None:
+        self.delta_logits = delta_logits
+        self.shift = shift
+
+    def batch_size(self, batch: Tensor) -> int:
+        return int(batch.shape[0])
+
+    def scene_ids(self, batch: Tensor) -> Tensor:
+        return batch
+
+    def encode_context(self, batch: Tensor) -> Tensor:
+        return batch
+
+    def prior(self, ctx: Tensor) -> GaussianMixture:
+        n = ctx.shape[0]
+        return GaussianMixture(torch.log(torch.tensor([[0.5, 0.3, 0.2]])).expand(n, 3),
+                               torch.zeros(n, 3, 1), torch.full((n, 3, 1), LOGVAR_TINY))
+
+    def biased(self, ctx: Tensor, batch: Tensor, sigma: Tensor) -> GaussianMixture:
+        delta = GaussianMixture(self.delta_logits.expand(len(batch), 3),
+                                self.shift.view(1, 3, 1).expand(len(batch), 3, 1),
+                                torch.zeros(len(batch), 3, 1))
+        return shift_mixture(self.prior(ctx), delta, sigma, -40.0, 5.0)
+
+    def decode(self, ctx: Tensor, z: Tensor) -> Tensor:
+        cost = z[..., 0] + z[..., 1:] @ self.COSTS  # (B, S)
+        return cost[..., None, None].expand(*cost.shape, 3, 2)
+
+    def cost(self, batch: Tensor, forecasts: Tensor) -> Tensor:
+        return forecasts[..., 0, 0]
+
+
+def test_biased_mixture_mean_cost_is_the_exact_sum_over_components() -> None:
+    delta_logits = torch.tensor([[0.0, 1.0, 2.0]], requires_grad=True)
+    shift = torch.tensor([0.5, -0.25, 1.0])
+    adapter = MixtureStubAdapter(delta_logits, shift)
+    batch = torch.tensor([0, 1])
+    ctx = adapter.encode_context(batch)
+    sigma = torch.tensor([1.0, 0.5])
+    r_hat, kl = biased_mean_cost(adapter, batch, ctx, sigma, 6, torch.Generator().manual_seed(0),
+                                 LatentSampling.IID)
+    prior_logits = torch.log(torch.tensor([0.5, 0.3, 0.2]))
+    for b, s in enumerate((1.0, 0.5)):
+        pi = torch.softmax(prior_logits + s * delta_logits[0].detach(), -1)
+        expected = float((pi * (MixtureStubAdapter.COSTS + s * shift)).sum())
+        assert float(r_hat[b]) == pytest.approx(expected, abs=1e-5)
+        # the joint KL: categorical part + weighted Gaussian part (same variances)
+        p0 = torch.tensor([0.5, 0.3, 0.2])
+        gauss = 0.5 * (s * shift) ** 2 / math.exp(LOGVAR_TINY)
+        expected_kl = float((pi * (pi / p0).log()).sum() + (pi * gauss).sum())
+        assert float(kl[b]) == pytest.approx(expected_kl, rel=1e-4)
+    # the step's gradient reaches the weight offsets: the encoder can move weight
+    r_hat.sum().backward()
+    assert delta_logits.grad is not None and float(delta_logits.grad.abs().sum()) > 0
+
+
+def test_algorithm1_step_runs_on_a_mixture_latent() -> None:
+    adapter = MixtureStubAdapter(torch.zeros(1, 3), torch.zeros(3))
+    cache = torch.tensor([[0.0, 0.0, 1.0, 5.0], [0.0, 1.0, 1.0, 5.0]])
+    step = algorithm1_step(adapter, torch.tensor([0, 1]), cache, _config(k2=3), 1,
+                           torch.Generator().manual_seed(0))
+    assert torch.isfinite(step.loss)
+    # zero offsets: the biased mixture is the prior, KL 0, r_hat the prior's mean cost 1.3
+    assert float(step.metrics["kl"]) == pytest.approx(0.0, abs=1e-6)
+    sorted_costs = unbiased_sorted_costs(adapter, [torch.tensor([0, 1])], 2, 2000,
+                                         torch.Generator().manual_seed(1), progress=False)
+    assert float(sorted_costs.mean()) == pytest.approx(1.3, abs=0.1)
