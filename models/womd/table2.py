@@ -548,6 +548,30 @@ def write_table2(
     return paths
 
 
+def check_futures_match(futures: FuturesIndex, shards: list[Path]) -> int:
+    """Refuse a futures file none of whose scenes is in the shards; return how many are.
+
+    Reads only the shards' ``scenario_id`` column (cheap), before any model is loaded.
+
+    Raises:
+        FuturesFileError: naming ``--futures`` and both counts.
+    """
+    import pyarrow.parquet as pq
+
+    from models.womd.futures_truth import FuturesFileError
+
+    data_ids: set[str] = set()
+    for path in shards:
+        data_ids.update(pq.read_table(path, columns=["scenario_id"]).column(0).to_pylist())
+    known = futures.scenario_ids()
+    matched = len(known & data_ids)
+    if matched == 0:
+        raise FuturesFileError(
+            f"--futures {futures.path}: none of its {len(known)} scenes is in --data "
+            f"({len(data_ids)} scenes): futures of another set?")
+    return matched
+
+
 def run_table2(
     cvae_dir: Path,
     biaser_dir: Path,
@@ -588,6 +612,8 @@ def run_table2(
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out: {out_dir} exists and is not a folder")
     futures = read_futures(futures_path) if futures_path is not None else None
+    if futures is not None:
+        check_futures_match(futures, shards)
     if forecaster is None:
         forecaster = load_forecaster(cvae_dir, biaser_dir, device=device)
     batches = iter_batches(shards, batch_size=config.batch_size, roles=RoleAssignment.STORED)
