@@ -157,3 +157,24 @@ def test_all_excluded_is_an_error() -> None:
     with pytest.raises(ValueError, match="no agent to evaluate"):
         evaluate_table2(StubForecaster(), [make_batch(2, invalid_final=(0, 1))], Table2Config(),
                         progress=False)
+
+
+def test_energy_columns(evaluated: tuple[Table2Result, StubForecaster]) -> None:
+    """Stub samples are the truth shifted by 1..16 m at every step, the futures by 0, 2, 4, 6."""
+    result, _ = evaluated
+    within_16 = 1360 / 240  # mean |i - j| over the ordered pairs i != j of 1..16
+    cvae = _row(result, MODEL_CVAE)
+    for key in ("energy_score", "energy_score_final"):
+        assert cvae.stats[key].mean == pytest.approx(8.5 - within_16 / 2)
+        assert _row(result, MODEL_CV).stats[key].mean == pytest.approx(0.0, abs=1e-4)
+    cross = sum(abs(s - f) for s in range(1, 17) for f in (0, 2, 4, 6)) / 64
+    expected = 2 * cross - within_16 - 40 / 12
+    assert cvae.stats["energy_distance"].mean == pytest.approx(expected)
+    assert cvae.stats["energy_distance_final"].mean == pytest.approx(expected)
+    assert cvae.stats["energy_distance"].n == 1
+    truth = _row(result, MODEL_TRUTH)
+    # split halves {0, 2} and {4, 6}: 2 * 4 - 2 - 2
+    assert truth.stats["energy_distance"].mean == pytest.approx(4.0)
+    # its 4 futures against the recorded one: mean 3, spread 40 / 12
+    assert truth.stats["energy_score"].mean == pytest.approx(3.0 - 20 / 12)
+    assert _row(result, MODEL_RAP, 0.0).stats["energy_distance"] is None
