@@ -1,10 +1,11 @@
 """How calibrated a trained WOMD CVAE is against `rap synth`'s re-simulated futures.
 
-    .venv/bin/python scripts/womd-calibration.py CVAE_DIR SHARDS FUTURES.parquet [SCENES]
+    .venv/bin/python scripts/womd-calibration.py CVAE_DIR SHARDS FUTURES.parquet [SCENES [TEMPS]]
 
 Prints, over the first SCENES (default 500) validation scenes: the latent dimensions the
 posterior uses (mean |posterior mean - prior mean| above 0.3), the simulator's own FDE(1),
-and for prior temperatures 0, 0.3, 0.5, 0.7 and 1 (1 is the model as trained) FDE(1),
+and for prior temperatures 0, 0.3, 0.5, 0.7 and 1 (1 is the model as trained; TEMPS,
+comma-separated, chooses others) FDE(1),
 minFDE(16) and the error of the 256-sample CVaR of the TTC cost against the true CVaR of the
 re-simulated futures at sigma 0, 0.5 and 0.95, and the energy distance of 16 samples to
 the futures (whole trajectories); then the same error of the 4-sample CVaR. A mixture
@@ -39,7 +40,8 @@ SIGMAS = (0.0, 0.5, 0.95)
 TEMPERATURES = (0.0, 0.3, 0.5, 0.7, 1.0)
 
 
-def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500) -> None:
+def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500,
+         temperatures: tuple[float, ...] = TEMPERATURES) -> None:
     """Print the calibration summary (see the module docstring)."""
     torch.set_num_threads(1)
     f = load_forecaster(cvae_dir, None, device="cpu")
@@ -47,7 +49,7 @@ def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500) -
     gen = torch.Generator().manual_seed(0)
     acc: dict[float, dict[str, list[torch.Tensor]]] = {
         t: {"fde1": [], "minfde": [], "ref_err": [], "c4_err": [], "ed": []}
-        for t in TEMPERATURES}
+        for t in temperatures}
     offsets, truth_fde1 = [], []
     n = 0
     for batch in iter_batches(shard_paths(shards), batch_size=100, roles=RoleAssignment.STORED):
@@ -65,7 +67,7 @@ def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500) -
             true_costs = f.cost(tb, true_xy).double()
             truth_fde1.append((true_xy[:, 0, -1] - gt[:, -1]).norm(dim=-1)[has_truth])
             true_risk = torch.stack([cvar(true_costs, s) for s in SIGMAS], -1)
-            for t in TEMPERATURES:
+            for t in temperatures:
                 shift = 2 * np.log(max(t, 1e-6))
                 mix = ctx.prior_mixture
                 z = (draw_mixture(GaussianMixture(mix.logits, mix.mu, mix.logvar + shift), 256,
@@ -89,19 +91,24 @@ def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500) -
     print(f"scenes {n}; latent dims used (mean |mu_q - mu_p| > 0.3): "
           f"{int((per_dim > 0.3).sum())} of {per_dim.numel()}: {per_dim.numpy().round(2)}")
     print(f"simulator FDE(1) {torch.cat(truth_fde1).mean():.2f} m")
-    for t in TEMPERATURES:
+    for t in temperatures:
         a = {k: torch.cat(v) for k, v in acc[t].items()}
         err = a["ref_err"]
         print(f"T={t}: FDE(1) {a['fde1'].mean():.2f} minFDE(16) {a['minfde'].mean():.2f}; "
               f"256-sample CVaR - true at sigma {SIGMAS}: {err.mean(0).numpy().round(3)} "
               f"(abs {err.abs().mean(0).numpy().round(3)}); energy distance(16) to the "
               f"futures {a['ed'].mean():.3f}")
+    if 1.0 not in acc:
+        return
     c4 = torch.cat(acc[1.0]["c4_err"])
     print(f"T=1 4-sample CVaR - true: {c4.mean(0).numpy().round(3)} "
           f"(abs {c4.abs().mean(0).numpy().round(3)})")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) not in (4, 5):
+    if len(sys.argv) not in (4, 5, 6):
         sys.exit(__doc__)
-    main(*sys.argv[1:4], *(int(a) for a in sys.argv[4:5]))
+    scenes = int(sys.argv[4]) if len(sys.argv) > 4 else 500
+    temps = (tuple(float(t) for t in sys.argv[5].split(",")) if len(sys.argv) > 5
+             else TEMPERATURES)
+    main(sys.argv[1], sys.argv[2], sys.argv[3], scenes, temps)
