@@ -83,11 +83,15 @@ def rank_batch_size(batch_size: int, ctx: DistContext, field: str) -> int:
     """Per-rank batch of a global batch.
 
     Raises:
-        ValueError: the global batch does not split evenly over the ranks.
+        OptionError: the global batch does not split evenly over the ranks (more ranks than
+            samples included); the CLI words it as one line per rank, exit 2.
     """
+    from models.registry import OptionError
+
     if batch_size % ctx.world_size:
-        raise ValueError(f"{field} {batch_size} does not split over {ctx.world_size} "
-                         "processes; choose a multiple of the process count")
+        raise OptionError("--preset", f"{field} {batch_size} does not split over "
+                          f"{ctx.world_size} processes; choose a multiple of the process "
+                          "count (torchrun --nproc-per-node)")
     return batch_size // ctx.world_size
 
 
