@@ -35,10 +35,32 @@ def tracking_cost(
     Returns:
         (...) cost.
     """
+    direction = reference_directions(reference_m, dt_s)
+    return tracking_cost_along(
+        positions_m, reference_m, direction, weight_longitudinal, weight_lateral
+    )
+
+
+def reference_directions(reference_m: Tensor, dt_s: float) -> Tensor:
+    """(..., T, 2) unit direction of the reference's velocity (zero where it stands).
+
+    The longitudinal axis of `tracking_cost`; a planner that scores many candidates against
+    one reference computes it once.
+    """
     ref_vel = finite_difference_velocity(reference_m, dt_s)
     norm = torch.linalg.vector_norm(ref_vel, dim=-1, keepdim=True)
     direction = ref_vel / norm.clamp(min=1e-8)
-    direction = torch.where(norm > 1e-8, direction, torch.zeros_like(direction))
+    return torch.where(norm > 1e-8, direction, torch.zeros_like(direction))
+
+
+def tracking_cost_along(
+    positions_m: Tensor,
+    reference_m: Tensor,
+    direction: Tensor,
+    weight_longitudinal: float,
+    weight_lateral: float,
+) -> Tensor:
+    """`tracking_cost` given the reference's directions (`reference_directions`)."""
     error = positions_m - reference_m
     longitudinal = (error * direction).sum(dim=-1)
     lateral = error[..., 1] * direction[..., 0] - error[..., 0] * direction[..., 1]

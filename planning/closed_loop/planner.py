@@ -30,12 +30,12 @@ from torch import Tensor
 
 from models.risk import compute_risk
 from planning.cem import CEMConfig, PlannerKind, cem_search
-from planning.tracking import tracking_cost
+from planning.tracking import reference_directions, tracking_cost_along
 from riskcore.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
 from synth.paths import Path
 
-CHUNK_ELEMENTS: int = 160_000
-"""Candidate x sample x step elements of one TTC pass (see `RoutePlanner.ttc_costs`)."""
+CHUNK_ELEMENTS: int = 48_000
+"""Candidate x agent x step elements of one TTC pass (see `RoutePlanner.ttc_costs`)."""
 TABLE_STEP_M: float = 0.5
 """Spacing of the path tables the candidates are evaluated on."""
 
@@ -110,11 +110,21 @@ class RoutePlannerConfig:
 
 @dataclass
 class PathTables:
-    """Each scene's ego path sampled every TABLE_STEP_M from s_lo_m (torch, (S, G, 2))."""
+    """Each scene's ego path sampled every TABLE_STEP_M from s_lo_m (torch).
+
+    `cells` packs, per table point, what a lookup needs in one gather: the point, the step to
+    the next point and the unit heading, (S, G, 6) = (x, y, x1 - x, y1 - y, cos, sin).
+    """
 
     s_lo_m: Tensor  # (S,)
     xy_m: Tensor  # (S, G, 2)
     unit: Tensor  # (S, G, 2)
+    cells: Tensor = field(init=False)  # (S, G, 6)
+
+    def __post_init__(self) -> None:
+        step = torch.zeros_like(self.xy_m)
+        step[:, :-1] = self.xy_m[:, 1:] - self.xy_m[:, :-1]
+        self.cells = torch.cat([self.xy_m, step, self.unit], -1).contiguous()
 
     @staticmethod
     def of(paths: list[Path], s_now_m: np.ndarray, span_m: float) -> PathTables:
@@ -132,20 +142,21 @@ class PathTables:
         )
 
     def evaluate(self, s_m: Tensor, v_mps: Tensor) -> tuple[Tensor, Tensor]:
-        """Positions and velocities (S, ..., T, 2) at arc lengths / speeds (S, ..., T)."""
+        """Positions and velocities (S, ..., T, 2) at arc lengths / speeds (S, ..., T).
+
+        Linear interpolation between the two table points around each arc length (clamped
+        to the table), the velocity along the heading of the point below.
+        """
         s, g = s_m.shape[0], self.xy_m.shape[1]
         lead = s_m.shape[1:]
         rel = (s_m - self.s_lo_m.view(s, *([1] * len(lead)))) / TABLE_STEP_M
         rel = rel.clamp(0.0, g - 1.001).reshape(s, -1)
         i0 = rel.floor()
-        frac = (rel - i0).unsqueeze(-1)
-        flat = (i0.long() + g * torch.arange(s).unsqueeze(-1)).reshape(-1)
-        xy = self.xy_m.reshape(-1, 2)
-        p0 = xy.index_select(0, flat)
-        p1 = xy.index_select(0, flat + 1)
-        u = self.unit.reshape(-1, 2).index_select(0, flat)
-        pos = (p0 + frac.reshape(-1, 1) * (p1 - p0)).reshape(*s_m.shape, 2)
-        vel = (u * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
+        frac = (rel - i0).reshape(-1, 1)
+        flat = i0.long().add_(g * torch.arange(s).unsqueeze(-1)).reshape(-1)
+        cell = self.cells.reshape(-1, 6).index_select(0, flat)
+        pos = torch.addcmul(cell[:, 0:2], frac, cell[:, 2:4]).reshape(*s_m.shape, 2)
+        vel = (cell[:, 4:6] * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
         return pos, vel
 
 
@@ -210,8 +221,13 @@ class RoutePlanner:
         kind: PlannerKind,
         sigma: float | None,
         reference_m: Tensor,
+        direction: Tensor | None = None,
     ) -> Tensor:
-        """(S, K) objective of candidate accelerations (S, K, T)."""
+        """(S, K) objective of candidate accelerations (S, K, T).
+
+        `direction`: the reference's directions (`planning.tracking.reference_directions`),
+        computed here when not given.
+        """
         cfg = self.config
         dt = cfg.cem.dt_s
         k = accel.shape[1]
@@ -223,54 +239,77 @@ class RoutePlanner:
             cfg.max_speed_mps,
         )
         pos, vel = inputs.paths.evaluate(s, v)  # (S, K, T, 2)
-        total = tracking_cost(
+        if direction is None:
+            direction = reference_directions(reference_m, dt)
+        total = tracking_cost_along(
             pos,
             reference_m.unsqueeze(1),
+            direction.unsqueeze(1),
             cfg.cem.tracking_weight_longitudinal,
             cfg.cem.tracking_weight_lateral,
-            dt,
         )
         prev_a = torch.cat([inputs.a0_mps2[:, None, None].expand(-1, k, 1), a_eff[..., :-1]], -1)
         jerk = (a_eff - prev_a) / dt
         total = total + cfg.accel_weight * a_eff.square().mean(-1)
         total = total + cfg.jerk_weight * jerk.square().mean(-1)
-        if inputs.forecasts_m is not None and kind is not PlannerKind.REFERENCE:
+        if kind is PlannerKind.REFERENCE:
+            return total
+        agents, agents_vel, n = [], [], 0
+        if inputs.forecasts_m is not None:
             assert inputs.forecast_vel_mps is not None
-            costs = self.ttc_costs(pos, vel, inputs.forecasts_m, inputs.forecast_vel_mps)
+            agents.append(inputs.forecasts_m)
+            agents_vel.append(inputs.forecast_vel_mps)
+            n = inputs.forecasts_m.shape[1]
+        if inputs.others_m is not None:
+            assert inputs.others_vel_mps is not None and inputs.others_valid is not None
+            agents.append(inputs.others_m)
+            agents_vel.append(inputs.others_vel_mps)
+        if not agents:
+            return total
+        # One pass over the forecasts and the constant-velocity others together.
+        costs = self.ttc_costs(pos, vel, torch.cat(agents, 1), torch.cat(agents_vel, 1))
+        if n:
             if kind is PlannerKind.RISK_SENSITIVE:
                 if sigma is None:
                     raise ValueError("sigma: the risk-sensitive planner needs a risk level")
-                risk = compute_risk(costs, sigma, cfg.cem.risk_measure)
+                risk = compute_risk(costs[..., :n], sigma, cfg.cem.risk_measure)
             else:
-                risk = costs.mean(-1)
+                risk = costs[..., :n].mean(-1)
             total = total + cfg.ttc_weight * risk
-        if inputs.others_m is not None and kind is not PlannerKind.REFERENCE:
-            assert inputs.others_vel_mps is not None and inputs.others_valid is not None
-            costs = self.ttc_costs(pos, vel, inputs.others_m, inputs.others_vel_mps)
-            costs = costs * inputs.others_valid[:, None].float()
-            total = total + cfg.ttc_weight * costs.sum(-1)
+        if inputs.others_m is not None:
+            assert inputs.others_valid is not None
+            other = (costs[..., n:] * inputs.others_valid[:, None].float()).sum(-1)
+            total = total + cfg.ttc_weight * other
         return total
 
     def ttc_costs(self, pos: Tensor, vel: Tensor, agent: Tensor, agent_vel: Tensor) -> Tensor:
         """(S, K, N) TTC costs of candidates (S, K, T, 2) against agents (S, N, T, 2).
 
-        Computed a few scenes at a time: the per-step temporaries of a chunk stay in cache,
-        which measured about 1.7x faster than one (S, K, N, T) pass on this CPU.
+        Computed a few scenes, or a few agents of one scene, at a time (about CHUNK_ELEMENTS
+        candidate x agent x step elements): the per-step temporaries of a chunk stay in the
+        core's cache, which measured about 2x faster than a whole scene's 16 forecasts in
+        one pass on this CPU (and 1.7x faster than one (S, K, N, T) pass).
         """
         s, k, n, t = pos.shape[0], pos.shape[1], agent.shape[1], pos.shape[2]
-        per = max(1, CHUNK_ELEMENTS // max(k * n * t, 1))
-        out = []
+        per_agent = max(k * t, 1)
+        group = max(1, min(n, CHUNK_ELEMENTS // per_agent))  # agents per pass
+        per = max(1, CHUNK_ELEMENTS // (per_agent * n)) if group == n else 1  # scenes per pass
+        rows = []
         for lo in range(0, s, per):
             sl = slice(lo, lo + per)
-            per_step = ttc_cost_per_step(
-                pos[sl].unsqueeze(2),
-                vel[sl].unsqueeze(2),
-                agent[sl].unsqueeze(1),
-                agent_vel[sl].unsqueeze(1),
-                self.config.ttc,
-            )  # (s, K, N, T)
-            out.append(reduce_over_time(per_step, self.config.ttc))
-        return torch.cat(out, 0)
+            p, v = pos[sl].unsqueeze(2), vel[sl].unsqueeze(2)
+            parts = []
+            for a0 in range(0, n, group):
+                per_step = ttc_cost_per_step(
+                    p,
+                    v,
+                    agent[sl, a0 : a0 + group].unsqueeze(1),
+                    agent_vel[sl, a0 : a0 + group].unsqueeze(1),
+                    self.config.ttc,
+                )  # (s, K, group, T)
+                parts.append(reduce_over_time(per_step, self.config.ttc))
+            rows.append(parts[0] if len(parts) == 1 else torch.cat(parts, -1))
+        return rows[0] if len(rows) == 1 else torch.cat(rows, 0)
 
     def solve(
         self,
@@ -296,8 +335,11 @@ class RoutePlanner:
         def expand(knots: Tensor) -> Tensor:
             return knots.repeat_interleave(knot, dim=-1)[..., :steps].clamp(lo, hi)
 
+        direction = reference_directions(reference, cfg.cem.dt_s)
+
         def score(iteration: int, mean: Tensor, controls: Tensor) -> Tensor:
-            return self.objective(inputs, expand(controls[..., 0]), kind, sigma, reference)
+            accel = expand(controls[..., 0])
+            return self.objective(inputs, accel, kind, sigma, reference, direction)
 
         init = init_accel[:, ::knot].unsqueeze(-1)
         std0 = cfg.cem.accel_std_init_mps2[0] if not warm else cfg.warm_std_mps2

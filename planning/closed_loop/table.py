@@ -146,7 +146,8 @@ def episodes_from_seed(
     return EpisodeSet(seed, tuple(range(start, start + episodes)), cycle, None, "seed")
 
 
-def _fresh(scene: EpisodeScene, seed: int) -> EpisodeScene:
+def fresh_scene(scene: EpisodeScene, seed: int) -> EpisodeScene:
+    """Return the scene with a fresh plan and streams (each run uses its own)."""
     plan, streams = fresh_streams(seed, scene.index, scene.family)
     return replace(scene, plan=plan, streams=streams)
 
@@ -200,7 +201,113 @@ def summarise_row(row: LoopRow, results: Sequence[EpisodeResult]) -> dict[str, A
     for r in results:
         fams.setdefault(r.scene.family, []).append(r)
     s["families"] = {f: summarise(rs) for f, rs in sorted(fams.items())}
+    s[EPISODES_KEY] = episode_records(results)
     return s
+
+
+EPISODES_KEY: Final[str] = "per_episode"
+"""Key of a row summary's per-episode records (written to `<name>-episodes.csv` only)."""
+EPISODE_FIELDS: Final[tuple[str, ...]] = (
+    "collision", "collision_any", "ttc_cost", "min_distance_m", "progress", "time_to_clear_s",
+    "peak_decel_mps2", "peak_jerk_mps3",
+)  # fmt: skip
+
+
+def episode_records(results: Sequence[EpisodeResult]) -> list[dict[str, Any]]:
+    """One dict per episode: its scene index, family, decision and metrics."""
+    out = []
+    for r in results:
+        m = r.metrics.to_dict()
+        out.append(
+            {"index": r.scene.index, "family": r.scene.family, "decision": r.decision,
+             "regapped": int(r.regapped), **{k: m[k] for k in EPISODE_FIELDS},
+             "plan_time_ms": 1e3 * r.plan_time_s}
+        )  # fmt: skip
+    return out
+
+
+PAIRED_METRICS: Final[tuple[str, ...]] = ("collision", "ttc_cost", "progress")
+
+
+def paired_difference(
+    a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]], metric: str
+) -> dict[str, Any]:
+    """Mean and 95% interval of a - b over the episodes both rows ran (matched by index).
+
+    Every row meets the same humans on the same scenes (common random numbers), so the
+    per-episode difference removes the scenes' own spread (e.g. the all-way stops where
+    nothing happens in any row). Per family too.
+    """
+    by_b = {int(r["index"]): r for r in b}
+    pairs = [(r, by_b[int(r["index"])]) for r in a if int(r["index"]) in by_b]
+
+    def stats(ps: list[tuple[dict[str, Any], dict[str, Any]]]) -> dict[str, Any]:
+        d = np.array([float(x[metric]) - float(y[metric]) for x, y in ps], dtype=np.float64)
+        mean, ci, n = _stats(d)
+        return {"mean": mean, "ci95": ci, "episodes": n}
+
+    out = stats(pairs)
+    fams: dict[str, list[tuple[dict[str, Any], dict[str, Any]]]] = {}
+    for x, y in pairs:
+        fams.setdefault(str(x["family"]), []).append((x, y))
+    out["families"] = {f: stats(ps) for f, ps in sorted(fams.items())}
+    return out
+
+
+def paired_section(summaries: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """RAP @1 risk-neutral against every other row of its behaviour, paired by episode."""
+    out = []
+    for s in summaries:
+        if not (s["predictor"] == "rap" and s["n_samples"] == 1 and EPISODES_KEY in s):
+            continue
+        for o in summaries:
+            if o is s or o["behaviour"] != s["behaviour"] or EPISODES_KEY not in o:
+                continue
+            if o.get("same_as"):
+                continue
+            out.append(
+                {"row": s["row"], "against": o["row"],
+                 **{m: paired_difference(s[EPISODES_KEY], o[EPISODES_KEY], m)
+                    for m in PAIRED_METRICS}}
+            )  # fmt: skip
+    return out
+
+
+def paired_markdown(paired: Sequence[dict[str, Any]]) -> str:
+    """Markdown of `paired_section`: mean difference +- 95% interval, overall and per family."""
+    if not paired:
+        return ""
+    fams = sorted({f for p in paired for f in p["collision"]["families"]})
+    head = ["row - against", "metric", "all"] + fams
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def cell(d: dict[str, Any], digits: int = 3) -> str:
+        if not math.isfinite(d["mean"]):
+            return "-"
+        ci = d["ci95"]
+        return f"{d['mean']:+.{digits}f} +- {ci:.{digits}f}" if math.isfinite(ci) else (
+            f"{d['mean']:+.{digits}f}"
+        )
+
+    for p in paired:
+        for m in PAIRED_METRICS:
+            d = p[m]
+            cells = [f"{p['row']} - {p['against']}", m, cell(d)]
+            cells += [cell(d["families"][f]) if f in d["families"] else "-" for f in fams]
+            lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def episodes_csv(summaries: Sequence[dict[str, Any]]) -> str:
+    """CSV: one line per row and episode (the per-episode records)."""
+    keys = ["row", "index", "family", "decision", "regapped", *EPISODE_FIELDS, "plan_time_ms"]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
+    w.writeheader()
+    for s in summaries:
+        for r in s.get(EPISODES_KEY, []):
+            w.writerow({"row": s["row"], **r})
+    return buf.getvalue()
 
 
 LearnedFactory = Callable[[float | None], ForecastSource]
@@ -259,7 +366,7 @@ def run_rows(
             continue
         results = []
         for b, lo in enumerate(range(0, len(base), bs)):
-            batch = [_fresh(s, episodes.seed) for s in base[lo : lo + bs]]
+            batch = [fresh_scene(s, episodes.seed) for s in base[lo : lo + bs]]
             keep = figure_row is not None and row == figure_row and b == 0
             seed = config.seed * 1_000_003 + b
             out = run_batch(batch, row, source, config, seed, keep_steps=keep)
@@ -371,11 +478,22 @@ def write_tables(
 ) -> list[Path]:
     """Write `<name>.csv/.json/.md/.tex` and `<name>.config.json`, each atomically."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    paired = paired_section(summaries)
+    rows = [{k: v for k, v in s.items() if k != EPISODES_KEY} for s in summaries]
+    md = "# Closed-loop planning on synth scenes\n\n" + markdown(rows)
+    if paired:
+        md += (
+            "\n## Paired differences (same episodes, mean +- 95% interval)\n\n"
+            + paired_markdown(paired)
+        )
     files = {
-        f"{name}.csv": csv_text(summaries),
-        f"{name}.json": json.dumps({"rows": list(summaries), "config": config}, indent=2) + "\n",
-        f"{name}.md": "# Closed-loop planning on synth scenes\n\n" + markdown(summaries),
-        f"{name}.tex": latex(summaries),
+        f"{name}.csv": csv_text(rows),
+        f"{name}-episodes.csv": episodes_csv(summaries),
+        f"{name}.json": json.dumps(
+            {"rows": rows, "paired": paired, "config": config}, indent=2
+        ) + "\n",
+        f"{name}.md": md,
+        f"{name}.tex": latex(rows),
         f"{name}.config.json": json.dumps(config, indent=2) + "\n",
     }
     paths = []
