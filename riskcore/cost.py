@@ -111,8 +111,10 @@ def ttc_cost_per_step(
     t_closest = -dot / speed_sq_clamped
     cross = torch.addcmul(dvx * dy, dvy, dx, value=-1.0)
     d_closest_sq = torch.square(cross) / speed_sq_clamped
-    slow = speed_sq < min_speed_sq
-    if bool(slow.any()):
+    # min() then one comparison: the same test as (speed_sq < eps^2).any(), measured ~5x
+    # cheaper on this CPU (a bool reduction is not vectorised).
+    if bool(speed_sq.min() < min_speed_sq):
+        slow = speed_sq < min_speed_sq
         # For dv >= eps, d*^2 above is the paper's (dvx dy - dvy dx)^2 / dv^2. For dv < eps
         # the paper's formula keeps the true cross product over eps^2 and so tends to 0
         # (maximal cost) at ANY distance when dv -> 0; evaluating d^2(t) = |d + t dv|^2 at
