@@ -111,4 +111,17 @@ def test_bad_input_ends_in_one_line_exit_2(synth_dir: Path, tmp_path: Path) -> N
     _one_line_exit_2(["plan-closed-loop", "--scenes", str(synth_dir), "--futures",
                       str(tmp_path / "missing.parquet"), "--rows", "none", "--row",
                       "oracle,4,risk-neutral,-,nominal", *out], "missing.parquet")  # fmt: skip
+    corrupt = tmp_path / "corrupt.parquet"
+    corrupt.write_bytes(b"not parquet")
+    _one_line_exit_2(["plan-closed-loop", "--scenes", str(synth_dir), "--futures", str(corrupt),
+                      "--rows", "none", "--row", "oracle,4,risk-neutral,-,nominal", *out],
+                     "corrupt.parquet")  # fmt: skip
+    from synth.generate import SynthConfig, run_generate
+
+    other = tmp_path / "other-set"
+    run_generate(SynthConfig(scenes=1, seed=1, start=20_000, resample=2), other,
+                 show_progress=False)  # fmt: skip
+    _one_line_exit_2(["plan-closed-loop", "--scenes", str(synth_dir), "--futures",
+                      str(other / "futures.parquet"), "--rows", "none", "--row",
+                      "oracle,4,risk-neutral,-,nominal", *out], "another synth set")  # fmt: skip
     assert not (tmp_path / "o").exists()  # nothing was written
