@@ -298,6 +298,28 @@ def paired_markdown(paired: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def read_episodes_csv(path: Path) -> dict[str, list[dict[str, Any]]]:
+    """Per-episode records of `<name>-episodes.csv`, by row label (numbers as floats).
+
+    Raises:
+        ScenesSourceError: a file that is missing or lacks the columns (names the file).
+    """
+    if not path.is_file():
+        raise ScenesSourceError(f"{path}: no such episodes file")
+    out: dict[str, list[dict[str, Any]]] = {}
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = {"row", "index", "family", *PAIRED_METRICS} - set(reader.fieldnames or [])
+        if missing:
+            raise ScenesSourceError(f"{path}: not an episodes file (no {sorted(missing)})")
+        for rec in reader:
+            row = rec.pop("row")
+            fam = rec.pop("family")
+            vals = {k: float(v) if v not in ("", None) else float("nan") for k, v in rec.items()}
+            out.setdefault(row, []).append({**vals, "family": fam})
+    return out
+
+
 def episodes_csv(summaries: Sequence[dict[str, Any]]) -> str:
     """CSV: one line per row and episode (the per-episode records)."""
     keys = ["row", "index", "family", "decision", "regapped", *EPISODE_FIELDS, "plan_time_ms"]

@@ -166,3 +166,27 @@ def test_the_benchmark_times_every_row_on_the_same_episodes() -> None:
     assert "ratio to cvae@4" in render_bench(res)
     with pytest.raises(ValueError, match="forecaster"):
         bench_closed_loop(rows, episodes_from_seed(0, 20_000, 2), cfg, None)
+
+
+def test_the_episodes_csv_reads_back_for_pairing_across_runs(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from planning.closed_loop.table import (
+        ScenesSourceError,
+        episodes_csv,
+        read_episodes_csv,
+    )
+
+    eps = [{"index": i, "family": "left_turn", "decision": 1, "regapped": 0, "collision": c,
+            "collision_any": c, "ttc_cost": 0.5 * c, "min_distance_m": 3.0, "progress": 1.0,
+            "time_to_clear_s": float("nan"), "peak_decel_mps2": 1.0, "peak_jerk_mps3": 2.0,
+            "plan_time_ms": 1.0} for i, c in enumerate([1, 0, 1])]  # fmt: skip
+    path = tmp_path / "x-episodes.csv"
+    path.write_text(episodes_csv([{"row": "rap@1", "per_episode": eps}]))
+    back = read_episodes_csv(path)
+    assert list(back) == ["rap@1"]
+    assert [r["collision"] for r in back["rap@1"]] == [1.0, 0.0, 1.0]
+    assert math.isnan(back["rap@1"][0]["time_to_clear_s"])
+    assert paired_difference(back["rap@1"], eps, "ttc_cost")["mean"] == 0.0
+    bad = tmp_path / "bad.csv"
+    bad.write_text("a,b\n1,2\n")
+    with pytest.raises(ScenesSourceError, match="bad.csv"):
+        read_episodes_csv(bad)
