@@ -5,9 +5,9 @@
 
 Prints, for the first row against each of the others: the mean difference (first - other)
 of the collision rate, the realised TTC cost and the progress, with its 95% interval (1.96
-standard errors of the per-episode differences), over all episodes and per family, beside
-each row's own mean and 95% interval. Rows of separate runs pair up because every run meets
-the same humans on the same scenes (common random numbers).
+standard errors of the per-episode differences), over the episodes both rows ran and per
+family, beside each row's own mean and 95% interval on those episodes. Rows of separate runs
+pair up because every run meets the same humans on the same scenes (common random numbers).
 """
 
 from __future__ import annotations
@@ -43,13 +43,17 @@ def main() -> None:
     first, eps = rows[0]
     for label, other in rows[1:]:
         print(f"\n{first}  -  {label}")
+        both = {int(e["index"]) for e in eps} & {int(e["index"]) for e in other}
+        mine = [e for e in eps if int(e["index"]) in both]
+        theirs = [e for e in other if int(e["index"]) in both]
         for m in PAIRED_METRICS:
             d = paired_difference(eps, other, m)
             fams = "  ".join(
                 f"{f} {x['mean']:+.3f} +- {x['ci95']:.3f}" for f, x in d["families"].items()
             )
             print(f"  {m}: {d['mean']:+.3f} +- {d['ci95']:.3f} over {d['episodes']} "
-                  f"(rows: {_mean_ci([e[m] for e in eps])} / {_mean_ci([e[m] for e in other])})"
+                  f"(rows on those: {_mean_ci([e[m] for e in mine])} / "
+                  f"{_mean_ci([e[m] for e in theirs])})"
                   f"\n    per family: {fams}")  # fmt: skip
 
 
