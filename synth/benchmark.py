@@ -134,7 +134,7 @@ def constant_velocity_fde(shards: Path, raw: Path) -> dict[str, dict[str, float]
     Samples whose predicted agent is invalid at the last future step are skipped and counted
     (WOMD's rule, docs/sources.md section 3); none are in synth-v1, whose pair is valid throughout.
     """
-    from models.baselines import constant_velocity_batch
+    from models.womd.baselines import constant_velocity_batch
     from preprocess.data.loader import iter_batches
 
     family = {r["scenario_id"]: r["family"] for r in read_labels(raw)}

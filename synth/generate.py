@@ -287,7 +287,7 @@ def _generate_into(config: SynthConfig, out: Path, workers: int,
             pool.shutdown(cancel_futures=True)
     _write_labels(out / SCENES_NAME, labels)
     if config.resample:
-        from synth.futures import write_futures
+        from preprocess.shards.futures import write_futures
 
         write_futures(out / FUTURES_NAME, futures, config.resample, config.seed)
     wall = time.perf_counter() - start

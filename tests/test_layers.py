@@ -56,6 +56,12 @@ def test_design_table_packages_are_all_in_the_contract() -> None:
     assert in_layers == set(config["root_packages"])
 
 
+def test_no_upward_import_is_excused() -> None:
+    # futures.parquet's reader sits below both synth/ and models/: nothing needs an exception
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]
+    assert all(not c.get("ignored_imports") for c in config["contracts"])
+
+
 def test_an_upward_import_breaks_the_contract(tmp_path: Path) -> None:
     for name, body in {
         "toyhigh": "",

@@ -126,7 +126,7 @@ def load_futures(sources: ViewerSources) -> dict[tuple[str, int], Any] | None:
     """
     if sources.futures_file is None:
         return None
-    from synth.futures import read_futures
+    from preprocess.shards.futures import read_futures
 
     try:
         return dict(read_futures(sources.futures_file))

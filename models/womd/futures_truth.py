@@ -7,7 +7,8 @@ scene, `futures_xy_m (K, 80, 2)` in world coordinates, see docs/womd-eval.md), j
 loader batches on (scenario_id, track id of agent row 0) and maps the futures into each
 sample's batch frame, where the forecaster's cost is computed.
 
-The file itself is read and checked by `synth.futures.read_futures`, the format's one reader.
+The file itself is read and checked by `preprocess.shards.futures.read_futures`, the
+format's one reader.
 """
 
 from __future__ import annotations
@@ -19,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from preprocess.data.loader import PREDICTED_ROW, SampleBatch
+from preprocess.shards.futures import FutureSet, FuturesFileError
+from preprocess.shards.futures import read_futures as read_future_sets
 from preprocess.womd.scenario import WOMD_NUM_FUTURE_STEPS
-from synth.futures import FutureSet, FuturesFileError
-from synth.futures import read_futures as read_future_sets
 
 __all__ = ["FuturesFileError", "FutureSet", "FuturesIndex", "check_futures_match", "join_truth",
            "read_futures"]
@@ -40,7 +41,7 @@ class FuturesIndex:
 
 
 def read_futures(path: str | Path) -> FuturesIndex:
-    """Read and check a futures file with `synth.futures.read_futures` (the one reader).
+    """Read and check a futures file with `preprocess.shards.futures.read_futures` (the one reader).
 
     Raises:
         FuturesFileError: the file cannot be used; the message names it.

@@ -35,7 +35,6 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from models.baselines import constant_velocity_batch
 from models.evaluation import (
     MeanStderr,
     compute_fde,
@@ -46,6 +45,7 @@ from models.evaluation import (
 from models.latent.energy import energy_distance, energy_score, split_half_energy_distance
 from models.latent.mixture import Generators
 from models.risk import cvar
+from models.womd.baselines import constant_velocity_batch
 from models.womd.forecast_api import Forecaster
 from models.womd.futures_truth import FuturesIndex, join_truth
 from models.womd.metrics import (

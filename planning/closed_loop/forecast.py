@@ -28,7 +28,7 @@ from planning.closed_loop.scenes import (
 )
 from preprocess.config import PreprocessConfig
 from preprocess.data.loader import EGO_ROW
-from synth.futures import FutureSet
+from preprocess.shards.futures import FutureSet
 from synth.reactive import ReactiveScenes
 from synth.scene import CURRENT
 
@@ -155,7 +155,8 @@ class OracleForecasts:
     """The simulator's re-simulated futures (see module docs).
 
     Args:
-        futures: `synth.futures.read_futures(...)`: (scenario_id, track_id) -> FutureSet.
+        futures: `preprocess.shards.futures.read_futures(...)`: (scenario_id, track_id) ->
+            FutureSet.
     """
 
     def __init__(self, futures: dict[tuple[str, int], FutureSet]) -> None:

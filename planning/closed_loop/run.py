@@ -60,7 +60,7 @@ def _oracle(run: ClosedLoopRun) -> OracleForecasts | None:
         )
     if not Path(path).is_file():
         raise MissingFuturesError(f"--futures {path}: no such file")
-    from synth.futures import read_futures
+    from preprocess.shards.futures import read_futures
 
     return OracleForecasts(read_futures(path))
 

@@ -11,6 +11,7 @@ from typer.testing import CliRunner
 from preprocess.config import PairMode, PreprocessConfig
 from preprocess.data.loader import load_samples
 from preprocess.pipeline import run_preprocess
+from preprocess.shards.futures import read_futures
 from preprocess.womd.scenario import SourceFormat
 from preprocess.womd.scenario_proto import encode_scenario_proto
 from preprocess.womd.tfrecord import iter_records
@@ -19,7 +20,6 @@ from synth.build import encode, generate_scene, generate_scenes
 from synth.families import FAMILIES
 from synth.fast_encode import encode_scenario_fast
 from synth.fixtures import build_scenario
-from synth.futures import read_futures
 from synth.generate import SynthConfig, read_labels, run_generate
 
 FAMS = tuple(FAMILIES)

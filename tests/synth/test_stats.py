@@ -10,9 +10,9 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from preprocess.shards.futures import read_futures
 from rapcli.main import app
 from synth.families import FAMILIES
-from synth.futures import read_futures
 from synth.generate import SynthConfig, run_generate
 from synth.stats import run_stats
 

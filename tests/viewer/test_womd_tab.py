@@ -128,7 +128,7 @@ def test_true_cvar_from_re_simulated_futures(sources: ViewerSources) -> None:
     from dataclasses import dataclass
 
     @dataclass
-    class FutureSet:  # the fields of synth.futures.FutureSet the viewer reads
+    class FutureSet:  # the fields of preprocess.shards.futures.FutureSet the viewer reads
         futures_xy_m: np.ndarray
 
     stub = StubForecaster()

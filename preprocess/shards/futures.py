@@ -1,5 +1,9 @@
 """futures.parquet: K re-simulated futures of each scene's predicted agent (known truth).
 
+The format's writer (`rap synth generate --resample K`) and its one reader (Table 2's truth
+columns, `rap view --futures`, the closed loop and the synth tests), kept beside the shard
+schema it shares, below both `synth/` (which writes it) and `models/` (which reads it).
+
 Layout (docs/synth.md, "Known future distributions"): one row per scene with scenario_id,
 track_id (the predicted object of interest, agent row 0 of `rap preprocess --pairs
 interactive`), ego_track_id, family, outcomes, outcome_probs, decisions (K,) int8 and
@@ -97,9 +101,6 @@ REQUIRED_COLUMNS: Final[tuple[str, ...]] = (
 
 def read_futures(path: str | Path) -> dict[tuple[str, int], FutureSet]:
     """Read and check futures.parquet: (scenario_id, track_id) -> `FutureSet`.
-
-    The one reader of the format (Table 2's truth columns, `rap view --futures` and the
-    synth tests all use it).
 
     Raises:
         FuturesFileError: missing file, not Parquet, another version, a missing column,

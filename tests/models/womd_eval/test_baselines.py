@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from models.baselines import constant_velocity
+from models.womd.baselines import constant_velocity
 
 
 def _past(vx: float, vy: float, x0: float = 1.0, y0: float = -2.0) -> np.ndarray:
