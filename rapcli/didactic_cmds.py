@@ -1,8 +1,7 @@
-"""Commands of the forecaster area: training, evaluation, the didactic pipeline, its figures.
+"""The didactic family's own commands: `rap didactic` and its figures.
 
-`rap train cvae|biaser` and `rap eval` work for every model family: the preset names its
-family and :mod:`models.registry` hands the request to that family. `rap didactic` and
-`rap plot travel-histogram|risk-vs-samples|latent` are the didactic family's own.
+`rap didactic` and `rap plot travel-histogram|risk-vs-samples|latent`; training and
+evaluation, which work for every family, are in :mod:`rapcli.family_cmds`.
 
 Each command converts its arguments and calls one library function; torch and matplotlib
 are imported inside the functions so that `rap --help` stays fast.
@@ -10,41 +9,25 @@ are imported inside the functions so that `rap --help` stays fast.
 
 from __future__ import annotations
 
-import errno
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from rapcli.apps import EVAL_KEPT, app, exit_interrupted, is_main_process, plot_app, train_app
+from rapcli.apps import app, plot_app
+from rapcli.options import (
+    MAX_REFERENCE_SAMPLES,
+    BiaserOpt,
+    CvaeOpt,
+    PresetOpt,
+    ProgressOpt,
+    fail,
+    print_table,
+)
 from rapcli.validate import at_most, out_dir, png_file, positive
 
 if TYPE_CHECKING:
     from models.didactic.config import DidacticPreset
-
-PresetOpt = Annotated[
-    str,
-    typer.Option(help="Preset name (e.g. didactic, didactic-tiny; its file names the model "
-                      "family) or a JSON path."),
-]
-CvaeOpt = Annotated[Path, typer.Option(help="Folder written by `rap train cvae`.")]
-BiaserOpt = Annotated[Path, typer.Option(help="Folder written by `rap train biaser`.")]
-ProgressOpt = Annotated[bool, typer.Option(help="Show progress bars.")]
-DataOpt = Annotated[Path | None, typer.Option(help="Training data (a shard folder; families "
-                                                   "with their own data refuse it).")]
-ValDataOpt = Annotated[Path | None, typer.Option(help="Validation data (a shard folder).")]
-ResumeOpt = Annotated[bool, typer.Option(help="Continue OUT/last.pt (same config).")]
-
-
-def _load_any(preset: str) -> Any:
-    """Load a preset of any family through the registry (one-line error on --preset)."""
-    from models.registry import load_preset
-
-    try:
-        return load_preset(preset)
-    except ValueError as exc:
-        raise typer.BadParameter(str(exc), param_hint="--preset") from exc
 
 
 def _load(preset: str) -> DidacticPreset:
@@ -55,190 +38,6 @@ def _load(preset: str) -> DidacticPreset:
         return load_preset(preset)
     except ValueError as exc:
         raise typer.BadParameter(str(exc), param_hint="--preset") from exc
-
-
-def _fail(exc: Exception) -> None:
-    typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
-    raise typer.Exit(code=2)
-
-
-def _training_kept(out: Path) -> str:
-    """Say what an interrupted training run leaves in OUT (checkpoints are atomic)."""
-    from models.training.checkpoint import LAST_NAME
-
-    last = out / LAST_NAME
-    if last.is_file():
-        return f"{last} holds the last finished epoch; add --resume to continue from it"
-    return f"no epoch finished, so {out} holds no checkpoint"
-
-
-def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
-    """Run a family entry point; option and checkpoint errors become one line, exit 2.
-
-    `kept` says, after Ctrl-C, what the interrupted call left behind (exit 130).
-    """
-    from models.registry import OptionError
-    from models.training.checkpoint import CheckpointError
-    from preprocess.shards.reader import CorruptShardError
-
-    try:
-        return call()
-    except KeyboardInterrupt:
-        exit_interrupted(kept() if kept is not None else "nothing was written")
-    except OptionError as exc:
-        raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
-    except (CheckpointError, CorruptShardError) as exc:
-        _fail(exc)
-    except OSError as exc:  # writing config.json, metrics or tables: a full disk, say
-        _fail(OSError(f"disk full: {exc}") if exc.errno == errno.ENOSPC else exc)
-
-
-def _echo_training(summary: Any) -> None:
-    # under torchrun rank 0 alone: the others may end before it has written the checkpoint
-    if not is_main_process():
-        return
-    typer.echo(f"best epoch {summary.best_epoch}: {summary.metric} {summary.value:.4f} -> "
-               f"{summary.checkpoint}")
-
-
-@train_app.command("cvae")
-def train_cvae_cmd(
-    out: Annotated[Path, typer.Option(help="Output folder (last.pt, best.pt, config.json, "
-                                           "metrics.jsonl/csv).", callback=out_dir)],
-    preset: PresetOpt = "didactic",
-    resume: ResumeOpt = False,
-    epochs: Annotated[int | None, typer.Option(help="Override the CVAE epochs (e.g. to "
-                                                    "extend a resumed run).")] = None,
-    data: DataOpt = None,
-    val_data: ValDataOpt = None,
-    progress: ProgressOpt = True,
-) -> None:
-    """Train the CVAE on the ELBO with the KL to the inferred prior (phase 1)."""
-    from models.registry import TrainCVAERequest, family_of
-
-    resolved = _load_any(preset)
-    request = TrainCVAERequest(out=out, resume=resume, epochs=epochs, data=data,
-                               val_data=val_data, progress=progress)
-    _echo_training(_run(lambda: family_of(resolved).train_cvae(resolved, request),
-                        kept=lambda: _training_kept(out)))
-
-
-@train_app.command("biaser")
-def train_biaser_cmd(
-    cvae: CvaeOpt,
-    out: Annotated[Path, typer.Option(help="Output folder of the biased encoder.",
-                                      callback=out_dir)],
-    preset: PresetOpt = "didactic",
-    resume: ResumeOpt = False,
-    epochs: Annotated[int | None, typer.Option(help="Override the biaser epochs.")] = None,
-    data: DataOpt = None,
-    val_data: ValDataOpt = None,
-    condition_on_ego_plan: Annotated[bool | None, typer.Option(
-        help="Condition the biased encoder on the ego's future plan, or not (WOMD; default: "
-             "the preset's biaser.condition_on_ego_plan).", show_default=False)] = None,
-    progress: ProgressOpt = True,
-) -> None:
-    """Train the risk-biased encoder by Algorithm 1 on a frozen CVAE (phase 2)."""
-    from models.registry import TrainBiaserRequest, family_of
-
-    resolved = _load_any(preset)
-    request = TrainBiaserRequest(cvae=cvae, out=out, resume=resume, epochs=epochs, data=data,
-                                 val_data=val_data, condition_on_ego_plan=condition_on_ego_plan,
-                                 progress=progress)
-    _echo_training(_run(lambda: family_of(resolved).train_biaser(resolved, request),
-                        kept=lambda: _training_kept(out)))
-
-
-def _print_table(title: str, columns: list[str], rows: list[list[str]]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    table = Table(title=title)
-    for name in columns:
-        table.add_column(name)
-    for row in rows:
-        table.add_row(*row)
-    Console().print(table)
-
-
-_EVAL_PRESET = "didactic"
-_WOMD_FAMILY = "womd"
-MAX_REFERENCE_SAMPLES = 16384
-"""Largest --reference-samples (the paper uses 4096 for Table 3, 256 for Table 2)."""
-MAX_SAMPLES_PER_PASS = 262144
-"""Largest --batch-size x --reference-samples of one WOMD forward pass (32 x 8192)."""
-
-
-@app.command("eval")
-def eval_cmd(
-    cvae: CvaeOpt,
-    biaser: BiaserOpt,
-    out: Annotated[Path, typer.Option(help="Output folder (table CSV/JSON/Markdown, "
-                                           "config.json).", callback=out_dir)],
-    sigma: Annotated[
-        list[float] | None,
-        typer.Option("--sigma", help="Risk levels of the RAP rows, space separated after one "
-                                      "--sigma (e.g. --sigma 0 0.3 0.5 0.8 0.95 1)."),
-    ] = None,
-    more_sigmas: Annotated[list[float] | None, typer.Argument(hidden=True)] = None,
-    preset: Annotated[str | None, typer.Option(
-        help="Preset name or JSON path; its file names the model family. Default: didactic, "
-             "or with --data the womd family (the pair's checkpoints carry their config).",
-        show_default=False)] = None,
-    data: Annotated[Path | None, typer.Option(help="Evaluation data (a shard folder; without "
-                                                   "--preset: a womd pair, Table 2).")] = None,
-    val_size: Annotated[int | None, typer.Option(help="Evaluate the first N validation "
-                                                      "scenes only (didactic).",
-                                                 callback=positive)] = None,
-    reference_samples: Annotated[int | None, typer.Option(
-        help=f"Unbiased samples of the reference risk (default: the preset's; at most "
-             f"{MAX_REFERENCE_SAMPLES}).", callback=positive)] = None,
-    futures: Annotated[Path | None, typer.Option(
-        help="Re-simulated true futures (`rap synth`), for the columns against truth.")] = None,
-    plot: Annotated[bool, typer.Option(help="Also draw risk error vs number of "
-                                            "samples.")] = False,
-    progress: ProgressOpt = True,
-    batch_size: Annotated[int | None, typer.Option(
-        help="WOMD: scenes per forward pass (default 32).", callback=positive)] = None,
-    seed: Annotated[int | None, typer.Option(
-        help="WOMD: seed of the latent samples (default 0).")] = None,
-) -> None:
-    """Write the results table (Table 3 didactic, Table 2 WOMD) of a trained CVAE and biaser."""
-    from models.registry import EvalRequest, family_of, get_family
-
-    sigmas = tuple(list(sigma or []) + list(more_sigmas or []))
-    _check_sample_budget(reference_samples, batch_size)
-    request = EvalRequest(cvae=cvae, biaser=biaser, out=out, sigmas=sigmas, data=data,
-                          val_size=val_size, reference_samples=reference_samples,
-                          futures=futures, plot=plot, progress=progress,
-                          batch_size=batch_size, seed=seed)
-    if preset is None and data is not None:
-        # WOMD shards and no preset named: the pair's checkpoints carry their config, and of
-        # a preset Table 2 would use only the CPU thread count.
-        family, resolved = get_family(_WOMD_FAMILY), None
-    else:
-        resolved = _load_any(preset or _EVAL_PRESET)
-        family = family_of(resolved)
-    summary = _run(lambda: family.evaluate(resolved, request), kept=lambda: EVAL_KEPT)
-    _print_table(summary.title, summary.columns, summary.rows)
-    for title, columns, rows in summary.more_tables:
-        _print_table(title, columns, rows)
-    for note in summary.notes:
-        typer.echo(note)
-    for path in summary.paths:
-        typer.echo(f"wrote {path}")
-
-
-def _check_sample_budget(reference_samples: int | None, batch_size: int | None) -> None:
-    """Refuse sample counts whose tensors would not fit in memory (one line, the option)."""
-    if reference_samples is not None and reference_samples > MAX_REFERENCE_SAMPLES:
-        raise typer.BadParameter(f"at most {MAX_REFERENCE_SAMPLES}, got {reference_samples}",
-                                 param_hint="--reference-samples")
-    per_pass = (batch_size or 32) * (reference_samples or 256)
-    if per_pass > MAX_SAMPLES_PER_PASS:
-        raise typer.BadParameter(
-            f"--batch-size x --reference-samples = {per_pass} samples in one forward pass, "
-            f"more than {MAX_SAMPLES_PER_PASS}; lower either", param_hint="--batch-size")
 
 
 @app.command("didactic")
@@ -260,10 +59,10 @@ def didactic_cmd(
     try:
         rows, timings = run_pipeline(resolved, out, progress=progress)
     except CheckpointError as exc:
-        _fail(exc)
+        fail(exc)
     from models.didactic.table3 import cells, header
 
-    _print_table(f"Table 3, preset {resolved.name}", header(resolved), [cells(r) for r in rows])
+    print_table(f"Table 3, preset {resolved.name}", header(resolved), [cells(r) for r in rows])
     typer.echo("timings (s): " + ", ".join(f"{k}={v}" for k, v in timings.items()
                                            if k.endswith("_s")))
 
@@ -282,7 +81,7 @@ def _figure_inputs(preset: str, cvae: Path, biaser: Path) -> tuple[Any, Any, Any
         cvae_model, _, _ = load_cvae(cvae, expect_model=resolved.model)
         biaser_model, _, _ = load_biaser(biaser, expect_model=resolved.model)
     except CheckpointError as exc:
-        _fail(exc)
+        fail(exc)
     return resolved, cvae_model, biaser_model, cost_config_of(resolved)
 
 

@@ -1,4 +1,4 @@
-"""Commands of the risk / simulator / planner area: `rap sim ...`, `rap plan`, benchmarks, plots.
+"""Commands of the planner area: `rap plan`, `rap plan-closed-loop`, benchmarks, plots.
 
 Heavy libraries (torch, matplotlib) are imported inside the command functions so that
 `rap --help` stays fast. Option values are checked by `rapcli.validate` callbacks before
@@ -14,7 +14,7 @@ import typer
 
 from planning.modes import RowSet  # torch-free module: cheap at start-up
 from rapcli import validate
-from rapcli.apps import app, bench_app, plot_app, sim_app
+from rapcli.apps import app, bench_app, plot_app
 
 _SCENES = validate.enum_values("sim.scenes:EvalScene")
 
@@ -30,53 +30,6 @@ def _library_error(option: str | None, exc: Exception) -> typer.Exit:
     where = f"invalid value for {option}: " if option else ""
     typer.echo(f"error: {where}{exc}", err=True)
     return typer.Exit(2)
-
-
-@sim_app.command("generate")
-def sim_generate(
-    split: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--split", help="Split(s) to generate: train, val, test (default: all).",
-            callback=validate.enum_values("sim.dataset:Split"),
-        ),
-    ] = None,
-    cache_dir: Annotated[
-        Path, typer.Option(help="Folder of the cached datasets.", callback=validate.out_dir)
-    ] = Path("runs/didactic/data"),
-    size: Annotated[
-        int | None,
-        typer.Option(
-            help="Episodes per split (default: 100000 / 10000 / 30000).", callback=validate.positive
-        ),
-    ] = None,
-    pedestrian_speed_scale: Annotated[
-        float,
-        typer.Option(
-            help="Factor on both pedestrian speeds (0.75 = the paper's test shift).",
-            callback=validate.positive_float,
-        ),
-    ] = 1.0,
-) -> None:
-    """Generate the seeded didactic datasets once and store them (reused afterwards)."""
-    import time
-
-    from rich.console import Console
-
-    from sim.config import SimConfig
-    from sim.dataset import Split, generate_splits
-
-    console = Console()
-    splits = [Split(s) for s in split] if split else list(Split)
-    config = SimConfig(pedestrian_speed_scale=pedestrian_speed_scale)
-    start = time.perf_counter()
-    with console.status("generating didactic datasets..."):
-        paths = generate_splits(splits, config, cache_dir, size)
-    for s, path in paths.items():
-        console.print(f"{s.value}: {path}")
-    console.print(
-        f"done in {time.perf_counter() - start:.1f} s (config hash {config.config_hash()})"
-    )
 
 
 def _needs_cvae(cvae_dir: Path | None, biaser_dir: Path | None) -> None:

@@ -1,6 +1,6 @@
 """Commands of the WOMD model area: `rap bench train`.
 
-(`rap train cvae|biaser --preset womd-*` go through the registry, see rapcli/didactic_cmds.py.)
+(`rap train cvae|biaser --preset womd-*` go through the registry, see rapcli/family_cmds.py.)
 Each command converts its arguments and calls one library function; torch is imported inside.
 """
 

@@ -1,7 +1,7 @@
 """Commands of the WOMD evaluation: Table 2, the forecast figure, forecasts, the benchmark.
 
 `rap plot forecast`, `rap forecast`, `rap bench forecast` (`rap eval --data ...` goes through
-the registry like every family, see rapcli/didactic_cmds.py).
+the registry like every family, see rapcli/family_cmds.py).
 
 Each command converts its arguments and calls one library function; torch and matplotlib
 are imported inside the functions so that `rap --help` stays fast. Bad input ends with one
