@@ -186,7 +186,7 @@ def make_factory(learned: Callable[[int], Predictor] | None = None) -> Predictor
             if learned is None:
                 raise ValueError(
                     f"predictor {kind.value}: no trained checkpoints given "
-                    "(pass --cvae-dir and --biaser-dir)"
+                    "(pass --cvae and --biaser)"
                 )
             return learned(seed)
         else:

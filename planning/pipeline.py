@@ -124,9 +124,9 @@ def run_plan(
     """
     needs_learned = any(r.predictor in (PredictorKind.CVAE, PredictorKind.RAP) for r in rows)
     if needs_learned and cvae_dir is None:
-        raise ValueError("rows with cvae / rap predictors need --cvae-dir (and --biaser-dir)")
+        raise ValueError("rows with cvae / rap predictors need --cvae (and --biaser)")
     if any(r.predictor is PredictorKind.RAP for r in rows) and biaser_dir is None:
-        raise ValueError("rows with the rap predictor need --biaser-dir")
+        raise ValueError("rows with the rap predictor need --biaser")
     # Fingerprint before loading: the files the predictor reads are the ones recorded.
     fingerprint_cvae = checkpoint_fingerprint(cvae_dir)
     fingerprint_biaser = checkpoint_fingerprint(biaser_dir)

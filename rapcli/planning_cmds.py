@@ -32,12 +32,23 @@ def _library_error(option: str | None, exc: Exception) -> typer.Exit:
     return typer.Exit(2)
 
 
-def _needs_cvae(cvae_dir: Path | None, biaser_dir: Path | None) -> None:
-    if biaser_dir is not None and cvae_dir is None:
-        raise typer.BadParameter(
-            "a biaser needs the CVAE it was trained on: give --cvae-dir too",
-            param_hint="--biaser-dir",
-        )
+def _pair(cvae: Path | None, biaser: Path | None, cvae_dir: Path | None,
+          biaser_dir: Path | None) -> tuple[Path | None, Path | None]:
+    """Return the pair of `--cvae`/`--biaser` (or their old names); a biaser needs its CVAE."""
+    cvae = validate.alias(cvae, cvae_dir, "--cvae", "--cvae-dir")
+    biaser = validate.alias(biaser, biaser_dir, "--biaser", "--biaser-dir")
+    if biaser is not None and cvae is None:
+        raise typer.BadParameter("a biaser needs the CVAE it was trained on: give --cvae too",
+                                 param_hint="--biaser")  # fmt: skip
+    return cvae, biaser
+
+
+# The names `rap eval`, `rap train biaser` and `rap plan-closed-loop` use; the old
+# --cvae-dir / --biaser-dir stay accepted (hidden from the help).
+_OldCvaeOpt = Annotated[Path | None, typer.Option("--cvae-dir", hidden=True,
+                                                  callback=validate.run_dir)]
+_OldBiaserOpt = Annotated[Path | None, typer.Option("--biaser-dir", hidden=True,
+                                                    callback=validate.run_dir)]
 
 
 @app.command("plan")
@@ -81,16 +92,18 @@ def plan(
             help="Pedestrian speed scale of the sweep rows.", callback=validate.positive_float
         ),
     ] = 1.0,
-    cvae_dir: Annotated[
+    cvae: Annotated[
         Path | None,
         typer.Option(
             help="Trained CVAE run folder (for cvae / rap rows).", callback=validate.run_dir
         ),
     ] = None,
-    biaser_dir: Annotated[
+    biaser: Annotated[
         Path | None,
         typer.Option(help="Trained biaser run folder (for rap rows).", callback=validate.run_dir),
     ] = None,
+    cvae_dir: _OldCvaeOpt = None,
+    biaser_dir: _OldBiaserOpt = None,
     out: Annotated[
         Path, typer.Option(help="Output folder.", callback=validate.out_dir)
     ] = Path("runs/didactic/plan"),
@@ -110,7 +123,7 @@ def plan(
     from planning.pipeline import run_plan, select_rows
     from sim.scenes import EvalScene
 
-    _needs_cvae(cvae_dir, biaser_dir)
+    cvae, biaser = _pair(cvae, biaser, cvae_dir, biaser_dir)
     try:
         selected = select_rows(
             rows, samples or [1, 2, 4, 8, 16, 32, 64], sigma, sweep_scale, row or []
@@ -124,7 +137,7 @@ def plan(
         cem=CEMConfig(resample_predictions=resample_predictions),
     )
     try:
-        run_plan(selected, config, out, cvae_dir, biaser_dir, name, threads=threads)
+        run_plan(selected, config, out, cvae, biaser, name, threads=threads)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
     except ValueError as exc:  # rows that need checkpoints not given
@@ -289,10 +302,10 @@ def bench_planner(
         ),
     ] = None,
     repeats: Annotated[int, typer.Option(help="Timed solves per sample count.", min=1)] = 20,
-    cvae_dir: Annotated[
+    cvae: Annotated[
         Path | None, typer.Option(help="Trained CVAE run folder.", callback=validate.run_dir)
     ] = None,
-    biaser_dir: Annotated[
+    biaser: Annotated[
         Path | None,
         typer.Option(
             help="Trained biaser run folder (RAP is benchmarked).", callback=validate.run_dir
@@ -301,14 +314,16 @@ def bench_planner(
     out: Annotated[
         Path | None, typer.Option(help="JSON file of the timings.", callback=validate.out_file)
     ] = None,
+    cvae_dir: _OldCvaeOpt = None,
+    biaser_dir: _OldBiaserOpt = None,
 ) -> None:
     """Median time of one CEM solve on one thread at 1, 4, 16, 64 samples, ratio to 1."""
     from models.training.checkpoint import CheckpointError
     from planning.pipeline import run_bench
 
-    _needs_cvae(cvae_dir, biaser_dir)
+    cvae, biaser = _pair(cvae, biaser, cvae_dir, biaser_dir)
     try:
-        run_bench(samples or [1, 4, 16, 64], repeats, out, cvae_dir, biaser_dir)
+        run_bench(samples or [1, 4, 16, 64], repeats, out, cvae, biaser)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
 

@@ -60,6 +60,14 @@ def in_file(value: Path | None) -> Path | None:
     return value
 
 
+def alias(value: T | None, old: T | None, name: str, old_name: str) -> T | None:
+    """Return an option's value given by its name or by its older, hidden name (not both)."""
+    if value is not None and old is not None:
+        raise typer.BadParameter(f"give {name} only ({old_name} is its older name)",
+                                 param_hint=old_name)
+    return old if value is None else value
+
+
 def run_dir(value: Path | None) -> Path | None:
     """Check a training run folder (holding best.pt) or a checkpoint file (*.pt)."""
     if value is None:

@@ -42,6 +42,6 @@ rm -rf "$w"   # a fresh tiny run each time (training refuses to overwrite a fini
 echo "== 3. didactic experiment, tiny preset (data, CVAE, biaser, Table 3)"
 "$rap" didactic --preset didactic-tiny --out "$out/didactic" --no-progress
 echo "== 4. planning rows of Table 1, tiny episode count"
-"$rap" plan --rows table1 --episodes 20 --cvae-dir "$out/didactic/cvae" \
-  --biaser-dir "$out/didactic/biaser" --out "$out/plan"
+"$rap" plan --rows table1 --episodes 20 --cvae "$out/didactic/cvae" \
+  --biaser "$out/didactic/biaser" --out "$out/plan"
 echo "demo outputs in $out/"
