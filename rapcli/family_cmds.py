@@ -25,9 +25,11 @@ from rapcli.options import (
     PresetOpt,
     ProgressOpt,
     fail,
+    option_of,
     print_table,
 )
 from rapcli.validate import out_dir, positive
+from rapio.errors import FieldError
 
 DataOpt = Annotated[Path | None, typer.Option(help="Training data (a shard folder; families "
                                                    "with their own data refuse it).")]
@@ -55,14 +57,26 @@ def _training_kept(out: Path) -> str:
     return f"no epoch finished, so {out} holds no checkpoint"
 
 
-def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
+# The options of `rap eval` that set a field a family's evaluation may refuse (its
+# Table2Config or request field).
+_EVAL_FIELDS = {"sigmas": "--sigma", "reference_samples": "--reference-samples",
+                "batch_size": "--batch-size", "seed": "--seed", "cvae": "--cvae",
+                "biaser": "--biaser", "data": "--data", "futures": "--futures", "out": "--out"}
+
+
+def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None,
+         fields: dict[str, str] | None = None) -> Any:
     """Run a family entry point; option and checkpoint errors become one line, exit 2.
 
-    `kept` says, after Ctrl-C, what the interrupted call left behind (exit 130).
+    `kept` says, after Ctrl-C, what the interrupted call left behind (exit 130); `fields`
+    maps a refused field (`rapio.errors.FieldError`) to the command's option.
     """
     from models.registry import OptionError
     from models.training.checkpoint import CheckpointError
+    from models.womd.forecast_api import DataSourceError
+    from preprocess.shards.futures import FuturesFileError
     from preprocess.shards.reader import CorruptShardError
+    from preprocess.shards.schema import SchemaVersionError
 
     try:
         return call()
@@ -70,6 +84,15 @@ def _run(call: Callable[[], Any], kept: Callable[[], str] | None = None) -> Any:
         exit_interrupted(kept() if kept is not None else "nothing was written")
     except OptionError as exc:
         raise typer.BadParameter(str(exc), param_hint=exc.option) from exc
+    except FieldError as exc:
+        option = option_of(exc, fields or {})
+        if option is None:
+            fail(exc)
+        raise typer.BadParameter(str(exc), param_hint=option) from exc
+    except (DataSourceError, SchemaVersionError) as exc:  # the shards named by --data
+        raise typer.BadParameter(str(exc), param_hint="--data") from exc
+    except FuturesFileError as exc:
+        raise typer.BadParameter(str(exc), param_hint="--futures") from exc
     except (CheckpointError, CorruptShardError) as exc:
         fail(exc)
     except OSError as exc:  # writing config.json, metrics or tables: a full disk, say
@@ -188,7 +211,8 @@ def eval_cmd(
     else:
         resolved = _load_any(preset or _EVAL_PRESET)
         family = family_of(resolved)
-    summary = _run(lambda: family.evaluate(resolved, request), kept=lambda: EVAL_KEPT)
+    summary = _run(lambda: family.evaluate(resolved, request), kept=lambda: EVAL_KEPT,
+                   fields=_EVAL_FIELDS)
     print_table(summary.title, summary.columns, summary.rows)
     for title, columns, rows in summary.more_tables:
         print_table(title, columns, rows)

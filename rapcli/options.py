@@ -7,10 +7,13 @@ the results-table printer.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, NoReturn
 
 import typer
+
+from rapio.errors import FieldError
 
 PresetOpt = Annotated[
     str,
@@ -23,6 +26,19 @@ ProgressOpt = Annotated[bool, typer.Option(help="Show progress bars.")]
 
 MAX_REFERENCE_SAMPLES = 16384
 """Largest --reference-samples (the paper uses 4096 for Table 3, 256 for Table 2)."""
+
+
+def option_of(exc: FieldError, options: Mapping[str, str] | None = None) -> str | None:
+    """Return the option that sets the refused field, None where no option does.
+
+    Args:
+        exc: the library's typed error (its ``field``).
+        options: field -> option of the running command; None: every field is set by
+            ``--`` + its name with dashes (SynthConfig.resample: --resample).
+    """
+    if options is None:
+        return "--" + exc.field.replace("_", "-")
+    return options.get(exc.field)
 
 
 def fail(exc: Exception) -> NoReturn:

@@ -7,7 +7,6 @@ the commands so that `rap --help` stays fast.
 from __future__ import annotations
 
 import errno
-import re
 from pathlib import Path
 from typing import Annotated
 
@@ -15,7 +14,9 @@ import typer
 
 from preprocess.womd.scenario import SourceFormat  # stdlib + numpy only: cheap at start-up
 from rapcli.apps import app, exit_interrupted
+from rapcli.options import option_of
 from rapcli.validate import out_dir
+from rapio.errors import FieldError
 
 synth_app = typer.Typer(
     help="Synthetic interactive traffic in WOMD format, with known future distributions.",
@@ -24,9 +25,11 @@ synth_app = typer.Typer(
 app.add_typer(synth_app, name="synth")
 
 
-def _fail(exc: Exception) -> None:
-    # Config checks name their field (SynthConfig.scenes); on the command line that is --scenes.
-    text = re.sub(r"SynthConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), str(exc))
+def _fail(exc: Exception, options: bool = False) -> None:
+    """One line, exit 2; with ``options`` a refused field is named by its option (--scenes)."""
+    text = str(exc)
+    if options and isinstance(exc, FieldError):  # every SynthConfig field has its option
+        text = f"{option_of(exc)}: {text}"
     if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
         text = f"disk full: {text}; nothing of this run was kept"
     typer.echo(f"error: {text}", err=True)
@@ -90,7 +93,7 @@ def generate_cmd(
         exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
                          f"first); what {out} held before is unchanged")
     except (ValueError, OSError) as exc:
-        _fail(exc)
+        _fail(exc, options=True)
         return
     typer.echo(
         f"wrote {summary.scenes} scenes in {len(summary.files)} files to {summary.out_dir} "

@@ -1,1 +1,1 @@
-"""File I/O shared by every package (atomic writes)."""
+"""Shared by every package: atomic file writes, the typed error of a refused field."""

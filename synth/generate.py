@@ -29,6 +29,7 @@ from typing import Any, Final
 
 from preprocess.womd.scenario import SourceFormat
 from rapio.atomic import atomic_path, atomic_write_json
+from rapio.errors import FieldError
 from synth.build import GeneratedScene, encode, generate_scenes
 from synth.families import FAMILIES
 
@@ -91,38 +92,46 @@ class SynthConfig:
         for name in ("scenes", "files"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"SynthConfig.{name} must be a positive integer, got {value!r}")
+                raise FieldError("SynthConfig", name,
+                                 f"SynthConfig.{name} must be a positive integer, got {value!r}")
         for name in ("seed", "start", "resample"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
-                raise ValueError(f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
+                raise FieldError("SynthConfig", name,
+                                 f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
         if self.start + self.scenes - 1 > MAX_INDEX:
-            raise ValueError(f"SynthConfig.start: scene indices are int64, so start + scenes - 1 "
+            raise FieldError("SynthConfig", "start",
+                             f"SynthConfig.start: scene indices are int64, so start + scenes - 1 "
                              f"must be at most {MAX_INDEX}, got {self.start + self.scenes - 1}")
         if self.seed > MAX_INDEX:
-            raise ValueError(f"SynthConfig.seed must be at most {MAX_INDEX}, got {self.seed}")
+            raise FieldError("SynthConfig", "seed",
+                             f"SynthConfig.seed must be at most {MAX_INDEX}, got {self.seed}")
         if self.resample > MAX_RESAMPLE:
-            raise ValueError(f"SynthConfig.resample must be at most {MAX_RESAMPLE}, got "
+            raise FieldError("SynthConfig", "resample",
+                             f"SynthConfig.resample must be at most {MAX_RESAMPLE}, got "
                              f"{self.resample}")
         held = self.scenes * self.resample * FUTURE_BYTES
         if held > MAX_FUTURES_BYTES:
-            raise ValueError(
+            raise FieldError(
+                "SynthConfig", "resample",
                 f"SynthConfig.resample: {self.scenes} scenes x {self.resample} futures hold "
                 f"{held / 2**30:.1f} GiB in memory until futures.parquet is written (at most "
                 f"{MAX_FUTURES_BYTES / 2**30:.0f} GiB); generate fewer scenes per run")
         if self.files > self.scenes:
-            raise ValueError(f"SynthConfig.files={self.files} > scenes={self.scenes}")
+            raise FieldError("SynthConfig", "files",
+                             f"SynthConfig.files={self.files} > scenes={self.scenes}")
         if not self.families:
-            raise ValueError("SynthConfig.families must name at least one family")
+            raise FieldError("SynthConfig", "families",
+                             "SynthConfig.families must name at least one family")
         unknown = [f for f in self.families if f not in FAMILIES]
         if unknown:
-            raise ValueError(
-                f"SynthConfig.families: unknown {unknown}; known: {', '.join(FAMILIES)}"
-            )
+            raise FieldError(
+                "SynthConfig", "families",
+                f"SynthConfig.families: unknown {unknown}; known: {', '.join(FAMILIES)}")
         if not self.prefix or "/" in self.prefix:
-            raise ValueError(
-                f"SynthConfig.prefix must be a plain file name part, got {self.prefix!r}"
-            )
+            raise FieldError(
+                "SynthConfig", "prefix",
+                f"SynthConfig.prefix must be a plain file name part, got {self.prefix!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -217,14 +226,15 @@ def run_generate(
             have are removed too); without it such a folder is refused.
 
     Raises:
-        ValueError: workers < 1, or `out_dir` is a regular file.
+        rapio.errors.FieldError: workers < 1, or `out_dir` is a regular file (and every
+            refused `SynthConfig` field, when the config is built).
         ExistingSetError: `out_dir` holds a set and `overwrite` is False (nothing written).
     """
     if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise FieldError("run_generate", "workers", f"workers must be >= 1, got {workers}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: a regular file, not a folder")
+        raise FieldError("run_generate", "out", f"{out}: a regular file, not a folder")
     existing = set_files(out) if out.is_dir() else []
     if existing and not overwrite:
         names = ", ".join(p.name for p in existing[:3]) + (", ..." if len(existing) > 3 else "")

@@ -192,11 +192,11 @@ BAD_VALUES = [
     (["forecast", "--cvae", "{empty}", "--data", "{empty}", "--out", "{empty}/f.json",
       "--samples", "10000000"], "at most 65536"),
     (["synth", "generate", "--out", "{empty}/s", "--scenes", "2", "--resample", "100000"],
-     "--resample must be at most 4096"),
+     "--resample: SynthConfig.resample must be at most 4096"),
     (["synth", "generate", "--out", "{empty}/s", "--scenes", "100000", "--resample", "4096"],
      "GiB in memory"),
     (["synth", "generate", "--out", "{empty}/s", "--scenes", "2", "--start",
-      "9223372036854775807"], "--start: scene indices are int64"),
+      "9223372036854775807"], "--start: SynthConfig.start: scene indices are int64"),
     # figures are PNG files, their numbers beside them as .json
     (["plot", "forecast", "--cvae", "{empty}", "--biaser", "{empty}", "--data", "{empty}",
       "--out", "{empty}/fig.json"], "give a name ending in .png"),

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import io
-import re
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
@@ -59,6 +58,7 @@ from models.womd.metrics import (
 )
 from preprocess.data.loader import PREDICTED_ROW, SampleBatch
 from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
+from rapio.errors import FieldError
 
 BASE_COLUMNS: Final[tuple[str, ...]] = (
     "min_fde", "fde", "risk_error", "risk_abs_error", "energy_score", "energy_score_final",
@@ -130,17 +130,21 @@ class Table2Config:
     def __post_init__(self) -> None:
         self.sigmas = tuple(float(s) for s in self.sigmas)
         if not self.sigmas:
-            raise ValueError("Table2Config.sigmas (--sigma): give at least one risk level")
+            raise FieldError("Table2Config", "sigmas",
+                             "Table2Config.sigmas: give at least one risk level")
         bad = [s for s in self.sigmas if not 0.0 <= s <= 1.0]
         if bad:
-            raise ValueError(f"Table2Config.sigmas (--sigma): each must lie in [0, 1], got {bad}")
+            raise FieldError("Table2Config", "sigmas",
+                             f"Table2Config.sigmas: each must lie in [0, 1], got {bad}")
         if len(set(self.sigmas)) != len(self.sigmas):
-            raise ValueError(f"Table2Config.sigmas (--sigma): repeated value in {self.sigmas}")
+            raise FieldError("Table2Config", "sigmas",
+                             f"Table2Config.sigmas: repeated value in {self.sigmas}")
         for name in ("min_fde_samples", "risk_samples", "reference_samples", "batch_size",
                      "curve_max_samples", "curve_max_scenes"):
             value = getattr(self, name)
             if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"Table2Config.{name} must be an int >= 1, got {value!r}")
+                raise FieldError("Table2Config", name,
+                                 f"Table2Config.{name} must be an int >= 1, got {value!r}")
 
 
 @dataclass
@@ -291,7 +295,8 @@ def evaluate_table2(
         The table, the counts and (with ``config.plot``) the curves.
     """
     if not forecaster.has_biaser:
-        raise ValueError("--biaser: Table 2's RAP rows need a trained biased encoder")
+        raise FieldError("EvalRequest", "biaser",
+                         "Table 2's RAP rows need a trained biased encoder")
     counts = Table2Counts()
     col = _Collector()
     curve_parts: dict[str, dict[str, list[Tensor]]] = {}
@@ -410,8 +415,8 @@ def evaluate_table2(
                 for label, errors in curves.items():
                     curve_parts.setdefault(key, {}).setdefault(label, []).append(errors.cpu())
     if counts.evaluated == 0:
-        raise ValueError(
-            f"--data: no agent to evaluate ({counts.scenes_read} scenes read, "
+        raise FieldError(
+            "EvalRequest", "data", f"no agent to evaluate ({counts.scenes_read} scenes read, "
             f"{counts.excluded_no_final_step} without a valid final ground-truth step)"
         )
     return _assemble(col, config, counts, futures is not None, curve_parts, counts_axis)
@@ -592,7 +597,7 @@ def run_table2(
 
     shards = check_data_source(data)
     if out_dir.exists() and not out_dir.is_dir():
-        raise ValueError(f"--out: {out_dir} exists and is not a folder")
+        raise FieldError("EvalRequest", "out", f"{out_dir} exists and is not a folder")
     futures = read_futures(futures_path) if futures_path is not None else None
     if futures is not None:
         check_futures_match(futures, shards)  # a file of another set: an error, not no truth
@@ -632,8 +637,10 @@ def evaluate_request(
     """Run the womd family's `rap eval`: `models.registry.EvalRequest` -> EvalSummary.
 
     The family's ``FAMILY.evaluate(preset, request)`` delegates here (the pair's checkpoints
-    carry their config, so the preset only picked the family). Input errors become
-    `OptionError`s naming the option, which the CLI prints as one line with exit code 2.
+    carry their config, so the preset only picked the family). Input errors stay typed:
+    `rapio.errors.FieldError` (the Table2Config or request field), `DataSourceError`,
+    `SchemaVersionError` (the shards), `FuturesFileError` (the futures file),
+    `CheckpointError`, `CorruptShardError`; the CLI names the option of each.
 
     Args:
         request: the `rap eval` options (cvae, biaser, out, sigmas, data, val_size,
@@ -646,11 +653,6 @@ def evaluate_request(
         `models.registry.EvalSummary` (title, columns, rows, written paths).
     """
     from models.registry import EvalSummary, OptionError, UnsupportedOption
-    from models.training.checkpoint import CheckpointError
-    from models.womd.forecast_api import DataSourceError
-    from models.womd.futures_truth import FuturesFileError
-    from preprocess.shards.reader import CorruptShardError
-    from preprocess.shards.schema import SchemaVersionError
 
     if request.data is None:
         raise OptionError("--data", "--data: the womd family evaluates on shards; give the "
@@ -660,28 +662,14 @@ def evaluate_request(
     batch_size = batch_size if getattr(request, "batch_size", None) is None \
         else request.batch_size
     seed = seed if getattr(request, "seed", None) is None else request.seed
-    try:
-        config = Table2Config(
-            sigmas=tuple(request.sigmas) or Table2Config.sigmas,
-            reference_samples=request.reference_samples or Table2Config.reference_samples,
-            plot=bool(request.plot), batch_size=batch_size, seed=seed,
-        )
-    except ValueError as exc:
-        raise OptionError("--sigma" if "sigmas" in str(exc) else "--reference-samples",
-                          str(exc)) from exc
-    try:
-        result, paths = run_table2(Path(request.cvae), Path(request.biaser), Path(request.data),
-                                   Path(request.out), config, futures_path=request.futures,
-                                   device=device, progress=request.progress)
-    except (CheckpointError, CorruptShardError):
-        raise
-    except (DataSourceError, SchemaVersionError) as exc:
-        raise OptionError("--data", str(exc)) from exc
-    except FuturesFileError as exc:
-        raise OptionError("--futures", str(exc)) from exc
-    except ValueError as exc:  # messages of this package start with the option they concern
-        named = re.match(r"(--[a-z-]+)", str(exc))
-        raise OptionError(named.group(1) if named else "--data", str(exc)) from exc
+    config = Table2Config(
+        sigmas=tuple(request.sigmas) or Table2Config.sigmas,
+        reference_samples=request.reference_samples or Table2Config.reference_samples,
+        plot=bool(request.plot), batch_size=batch_size, seed=seed,
+    )
+    result, paths = run_table2(Path(request.cvae), Path(request.biaser), Path(request.data),
+                               Path(request.out), config, futures_path=request.futures,
+                               device=device, progress=request.progress)
     header, body = table_cells(result, config, BASE_COLUMNS)
     c = result.counts
     title = (f"Table 2 ({c.evaluated} agents; {c.excluded_no_final_step} excluded: no valid "

@@ -157,6 +157,14 @@ def test_config_errors_name_the_field() -> None:
         SynthConfig(scenes=2, files=3)
     with pytest.raises(ValueError, match="unknown"):
         SynthConfig(scenes=2, families=("roundabout",))
+    from rapio.errors import FieldError
+
+    for kwargs, field in [({"scenes": 0}, "scenes"), ({"scenes": 2, "files": 3}, "files"),
+                          ({"scenes": 2, "resample": 10**6}, "resample"),
+                          ({"scenes": 2, "prefix": "a/b"}, "prefix")]:
+        with pytest.raises(FieldError) as info:
+            SynthConfig(**kwargs)  # type: ignore[arg-type]
+        assert (info.value.owner, info.value.field) == ("SynthConfig", field)
 
 
 def test_cli_generate_and_bad_option(tmp_path: Path) -> None:
@@ -168,5 +176,5 @@ def test_cli_generate_and_bad_option(tmp_path: Path) -> None:
     assert {r["family"] for r in read_labels(tmp_path)} == {"cut_in"}
     bad = runner.invoke(app, ["synth", "generate", "--out", str(tmp_path), "--scenes", "0"])
     assert bad.exit_code == 2
-    assert "error: --scenes must be a positive integer" in bad.output
+    assert "error: --scenes: SynthConfig.scenes must be a positive integer" in bad.output
     assert "Traceback" not in bad.output

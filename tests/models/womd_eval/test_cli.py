@@ -88,6 +88,9 @@ def test_eval_bad_input_one_line_exit_2(stub_loader: None, fixture_shards: Path,
     assert len(errors) == 1, result.output  # one line naming the option (a usage error)
     assert "Traceback" not in result.output
     assert not out.exists()  # nothing written
+    option = {"old-schema": "--data", "bad-futures": "--futures", "missing-data": "--data",
+              "bad-sigma": "--sigma"}[case]
+    assert f"Invalid value for {option}:" in result.output, result.output  # the option typed
     if case == "old-schema":
         assert "schema version 999" in result.output
 
@@ -155,8 +158,11 @@ def test_bench_forecast(stub_loader: None, fixture_shards: Path, tmp_path: Path)
 
 
 def test_family_entry_point(stub_loader: None, fixture_shards: Path, tmp_path: Path) -> None:
-    from models.registry import EvalRequest, OptionError
+    from models.registry import EvalRequest, UnsupportedOption
+    from models.womd.forecast_api import DataSourceError
     from models.womd.table2 import evaluate_request
+    from preprocess.shards.futures import FuturesFileError
+    from rapio.errors import FieldError
 
     request = EvalRequest(cvae=Path("c"), biaser=Path("b"), out=tmp_path / "e", sigmas=(0.95,),
                           data=fixture_shards, reference_samples=8, progress=False)
@@ -166,9 +172,22 @@ def test_family_entry_point(stub_loader: None, fixture_shards: Path, tmp_path: P
     assert "excluded" in summary.title and (tmp_path / "e" / "table2.tex") in summary.paths
     bad = tmp_path / "bad.parquet"
     bad.write_text("x")
-    for changes, option in [({"futures": bad}, "--futures"), ({"data": tmp_path / "no"}, "--data"),
-                            ({"sigmas": (2.0,)}, "--sigma"), ({"val_size": 3}, "--val-size")]:
-        with pytest.raises(OptionError) as info:
+    # Typed errors, each naming its file or field; only the CLI words them as options.
+    cases: list[tuple[dict, type[Exception], str]] = [
+        ({"futures": bad}, FuturesFileError, str(bad)),
+        ({"data": tmp_path / "no"}, DataSourceError, str(tmp_path / "no")),
+        ({"sigmas": (2.0,)}, FieldError, "Table2Config.sigmas"),
+        ({"sigmas": (0.5, 0.5)}, FieldError, "repeated"),
+        ({"val_size": 3}, UnsupportedOption, "--val-size"),
+    ]
+    for changes, error, named in cases:
+        with pytest.raises(error) as info:
             evaluate_request(dataclasses.replace(request, out=tmp_path / "x", **changes))
-        assert info.value.option == option
+        assert named in str(info.value)
+        if error is FieldError:
+            assert (info.value.owner, info.value.field) == ("Table2Config", "sigmas")
     assert not (tmp_path / "x").exists()
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FieldError) as out_info:
+        evaluate_request(dataclasses.replace(request, out=tmp_path / "file"))
+    assert (out_info.value.owner, out_info.value.field) == ("EvalRequest", "out")

@@ -141,16 +141,23 @@ def test_files(evaluated: tuple[Table2Result, StubForecaster], tmp_path: Path) -
 
 
 def test_config_rejects_bad_sigma() -> None:
-    with pytest.raises(ValueError, match="--sigma"):
+    from rapio.errors import FieldError
+
+    with pytest.raises(FieldError, match=r"Table2Config\.sigmas") as info:
         Table2Config(sigmas=(0.5, 1.5))
-    with pytest.raises(ValueError, match="reference_samples"):
+    assert info.value.field == "sigmas"
+    with pytest.raises(FieldError, match="reference_samples") as info:
         Table2Config(reference_samples=0)
+    assert info.value.field == "reference_samples"
 
 
 def test_needs_biaser() -> None:
-    with pytest.raises(ValueError, match="--biaser"):
+    from rapio.errors import FieldError
+
+    with pytest.raises(FieldError, match="biased encoder") as info:
         evaluate_table2(StubForecaster(has_biaser=False), [make_batch(1)], Table2Config(),
                         progress=False)
+    assert info.value.field == "biaser"
 
 
 def test_all_excluded_is_an_error() -> None:
