@@ -35,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from models.latent.gaussian import sample_diag_gaussian  # noqa: E402
 from models.risk import cvar  # noqa: E402
 from models.womd.forecast_api import load_forecaster  # noqa: E402
-from models.womd.predictor import _indexed  # noqa: E402
 from preprocess.data.loader import RoleAssignment, iter_batches, shard_paths  # noqa: E402
+from preprocess.data.stream import IndexedBatch  # noqa: E402
 
 REFERENCE_SAMPLES = 256
 BIASED_SAMPLES = 64
@@ -82,7 +82,8 @@ def main(cvae_dir: str, biaser_dir: str, shards: str, sigma: float = 0.95,
             z = sample_diag_gaussian(mu_p, lv_p, REFERENCE_SAMPLES, gen)
 
             costs = f.cost(tb, f.adapter.decode(ctx, z).float()).double()  # type: ignore[attr-defined]
-            mu_b, lv_b = f.adapter.biased(ctx, _indexed(tb), torch.full((len(batch),), sigma))  # type: ignore[attr-defined]
+            whole = IndexedBatch(tb, torch.arange(len(batch), device=f.device))
+            mu_b, lv_b = f.adapter.biased(ctx, whole, torch.full((len(batch),), sigma))  # type: ignore[attr-defined]
             top = costs.argsort(-1, descending=True)[:, :n_top]
             z_top = torch.gather(z, 1, top[..., None].expand(-1, -1, z.shape[-1]))
             mu_o, lv_o = z_top.mean(1), 2.0 * z_top.std(1).clamp(min=1e-6).log()
