@@ -38,7 +38,6 @@ from typing import Any, Final, Generic, Protocol, TypeVar
 
 import torch
 from torch import Tensor, nn
-from tqdm import tqdm
 
 from models.evaluation import compute_risk_error
 from models.latent.gaussian import LatentSampling, draw_latents, kl_diag_gaussians
@@ -58,6 +57,7 @@ from models.objectives import (
     sample_sigma,
 )
 from models.risk import cvar_from_sorted
+from rapio.progress import progress_bar
 
 BatchT_contra = TypeVar("BatchT_contra", contravariant=True)
 CtxT = TypeVar("CtxT")
@@ -332,8 +332,7 @@ def unbiased_sorted_costs(
     """
     out = torch.zeros((n_scenes, n_samples), dtype=torch.float32)
     filled = torch.zeros(n_scenes, dtype=torch.bool)
-    for batch in tqdm(batches, desc=desc, disable=not progress, mininterval=2.0,
-                      file=sys.stderr, leave=False, total=total):
+    for batch in progress_bar(batches, desc, total=total, enabled=progress):
         ctx = adapter.encode_context(batch)
         prior = adapter.prior(ctx)
         z = (draw(prior, n_samples, generator, sampling) if isinstance(prior, GaussianMixture)

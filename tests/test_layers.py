@@ -40,7 +40,7 @@ def _lint(config: Path, cwd: Path, extra_path: Path | None = None) -> subprocess
 def test_import_contracts_hold() -> None:
     run = _lint(REPO / "pyproject.toml", REPO)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "3 kept, 0 broken" in run.stdout
+    assert "4 kept, 0 broken" in run.stdout
 
 
 def test_design_table_packages_are_all_in_the_contract() -> None:

@@ -11,14 +11,12 @@ from __future__ import annotations
 
 import csv
 import io
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from torch import Tensor
-from tqdm import tqdm
 
 from models.didactic.adapter import sorted_unbiased_costs
 from models.didactic.biased_encoder import BiasedEncoder
@@ -38,6 +36,7 @@ from models.latent.mixture import LatentDist, sample_latent
 from models.risk import cvar_from_sorted
 from models.training.config_io import to_jsonable
 from rapio.atomic import atomic_write_json, atomic_write_text
+from rapio.progress import progress_bar
 
 COLUMNS = ("min_fde", "fde", "risk_error", "risk_abs_error")
 
@@ -115,8 +114,7 @@ def evaluate_table3(
         per_model.setdefault(key, {}).setdefault(name, []).append(value)
 
     starts = range(0, len(data), cfg.batch_size)
-    for start in tqdm(starts, desc="table 3", disable=not progress, file=sys.stderr,
-                      leave=False):
+    for start in progress_bar(starts, "table 3", total=len(starts), enabled=progress):
         sl = slice(start, start + cfg.batch_size)
         past, future = data.agent_past[sl], data.agent_future[sl]
         context = cvae.encode_context(past)

@@ -25,7 +25,6 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 from torch import Tensor, nn
-from tqdm import tqdm
 
 from models.training.checkpoint import (
     BEST_NAME,
@@ -40,6 +39,7 @@ from models.training.config_io import to_jsonable
 from models.training.distributed import DistContext, all_gather_tensor
 from models.training.metrics_log import MetricsLog
 from rapio.atomic import atomic_write_json
+from rapio.progress import progress_bar
 
 
 class NonFiniteLossError(RuntimeError):
@@ -123,7 +123,7 @@ class TrainerConfig:
         selection_metric: key of :meth:`TrainTask.validate` that picks ``best.pt``.
         selection: how that metric is scored.
         resumable_fields: dotted config fields allowed to differ on resume.
-        progress: show a tqdm bar per epoch.
+        progress: show a progress bar per epoch (`rapio.progress`).
         grad_clip_norm: clip the gradient norm (None = no clipping).
         lr_schedule: "constant" (the optimiser's lr throughout) or "cosine": per optimiser
             step, lr = base * (f + (1 - f) (1 + cos(pi p)) / 2) with p = steps done / (epochs x
@@ -356,15 +356,9 @@ class Trainer:
         sums: dict[str, float] = {}
         n_batches = 0
         start = time.perf_counter()
-        bar = tqdm(
-            self.task.batches(epoch, self.generator),
-            total=self.task.num_batches(),
-            desc=f"epoch {epoch}/{self.config.epochs}",
-            disable=not self.config.progress,
-            mininterval=2.0,
-            leave=False,
-            file=sys.stderr,
-        )
+        bar = progress_bar(self.task.batches(epoch, self.generator),
+                           f"epoch {epoch}/{self.config.epochs}", total=self.task.num_batches(),
+                           enabled=self.config.progress)
         total_steps = self.config.epochs * max(self.task.num_batches(), 1)
         for step, batch in enumerate(bar):
             if self.config.lr_schedule is not LRSchedule.CONSTANT:
@@ -393,7 +387,8 @@ class Trainer:
             for key, value in metrics.items():
                 sums[key] = sums.get(key, 0.0) + float(value)
             n_batches += 1
-            bar.set_postfix(loss=f"{float(loss.detach()):.4g}", refresh=False)
+            if self.config.progress:
+                bar.note(f"loss {float(loss.detach()):.4g}")
         train_s = time.perf_counter() - start
         for module in self.task.modules.values():
             module.eval()

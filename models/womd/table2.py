@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import io
-import sys
 from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -32,7 +31,6 @@ from typing import Any, Final, Protocol, cast
 import numpy as np
 import torch
 from torch import Tensor
-from tqdm import tqdm
 
 from models.evaluation import (
     MeanStderr,
@@ -59,6 +57,7 @@ from models.womd.metrics import (
 from preprocess.data.loader import PREDICTED_ROW, SampleBatch
 from preprocess.womd.scenario import WOMD_NUM_PAST_STEPS
 from rapio.errors import FieldError
+from rapio.progress import progress_bar
 
 BASE_COLUMNS: Final[tuple[str, ...]] = (
     "min_fde", "fde", "risk_error", "risk_abs_error", "energy_score", "energy_score_final",
@@ -302,8 +301,8 @@ def evaluate_table2(
     curve_parts: dict[str, dict[str, list[Tensor]]] = {}
     counts_axis = sample_counts(config.curve_max_samples)
     sampler = cast(_RowSeeded, forecaster)
-    for batch in tqdm(batches, desc="table 2", unit="batch", total=total_batches,
-                      disable=not progress, file=sys.stderr, leave=False):
+    for batch in progress_bar(batches, "table 2 (batches)", total=total_batches,
+                              enabled=progress):
         first = counts.scenes_read
         counts.scenes_read += len(batch)
         keep = has_valid_final_step(
