@@ -28,7 +28,6 @@ import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Final
 
 PR_SET_PDEATHSIG: Final[int] = 1
@@ -140,16 +139,17 @@ class PoolCallbacks:
 
 
 def run_pool(
-    items: Sequence[Path], workers: int, job: Callable[..., Any], callbacks: PoolCallbacks
+    items: Sequence[Any], workers: int, job: Callable[..., Any], callbacks: PoolCallbacks
 ) -> None:
     """Run `job(item, on_scenario=...)` for every item in `workers` spawned processes.
 
-    `job` must be picklable (a top-level function or a functools.partial of one). Returns when
-    every item is done or failed; on any exception in the parent (KeyboardInterrupt included)
-    every worker is stopped before it propagates.
+    Items are input files for `rap preprocess`, chunks of scenes for `rap synth generate`; any
+    picklable value will do. `job` must be picklable (a top-level function or a
+    functools.partial of one). Returns when every item is done or failed; on any exception in
+    the parent (KeyboardInterrupt included) every worker is stopped before it propagates.
     """
     ctx = multiprocessing.get_context("spawn")
-    queue: deque[tuple[int, Path]] = deque(enumerate(items))
+    queue: deque[tuple[int, Any]] = deque(enumerate(items))
     live: list[_Worker] = []
     try:
         while queue or any(w.key is not None for w in live):

@@ -73,7 +73,7 @@ def generate_cmd(
 ) -> None:
     """Run `synth.generate.run_generate`."""
     from synth.families import FAMILIES
-    from synth.generate import SynthConfig, run_generate
+    from synth.generate import GenerationFailedError, SynthConfig, run_generate
 
     names = [n for item in (families or list(FAMILIES)) for n in item.split(",") if n]
     try:
@@ -95,6 +95,10 @@ def generate_cmd(
     except (ValueError, OSError) as exc:
         _fail(exc, options=True)
         return
+    except GenerationFailedError as exc:  # a worker died or raised: not a usage error
+        typer.echo(f"error: {exc}; nothing of this run was kept, what {out} held before is "
+                   "unchanged", err=True)
+        raise typer.Exit(1) from None
     typer.echo(
         f"wrote {summary.scenes} scenes in {len(summary.files)} files to {summary.out_dir} "
         f"({summary.bytes_written / summary.scenes / 1024:.1f} KiB per scene) in "

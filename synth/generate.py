@@ -17,12 +17,12 @@ new one moves in. Files of the folder that belong to no set are left alone.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import tempfile
 import time
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -259,42 +259,29 @@ def run_generate(
 
 def _generate_into(config: SynthConfig, out: Path, workers: int,
                    show_progress: bool) -> GenerateSummary:
-    """Write the whole set into the (empty) folder ``out``."""
-    from preprocess.womd.tfrecord import encode_record
+    """Write the whole set into the (empty) folder ``out``.
+
+    With ``workers`` > 1 the chunks run on the project's worker pool
+    (`preprocess.workers.run_pool`, as `rap preprocess`): workers ignore Ctrl-C and die with
+    the parent, and a worker that dies fails the run with the scenes it held named.
+    """
+    from preprocess.workers import PoolCallbacks, run_pool
 
     start = time.perf_counter()
-    labels: list[dict[str, Any]] = []
-    futures: list[dict[str, Any]] = []
-    paths: list[Path] = []
-    written = 0
     tasks = list(_tasks(config))
-    pool = ProcessPoolExecutor(workers) if workers > 1 else None
-    try:
-        jobs = [t for _, t in tasks]
-        # Results come back in task order, and tasks are ordered by file: each file is
-        # written whole (under a temporary name) from its own chunks.
-        results = iter(pool.map(_chunk, jobs) if pool else map(_chunk, jobs))
-        with _progress(config.scenes, show_progress) as advance:
-            for f in range(config.files):
-                path = out / config.file_name(f)
-                chunks = sum(1 for g, _ in tasks if g == f)
-                with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-                    for _ in range(chunks):
-                        records, rows, frows = next(results)
-                        for row in rows:  # where each scene's record lies
-                            row["file"] = path.name
-                            row["record_index"] = row["index"] - config.file_scenes(f).start
-                        for data in records:
-                            framed = encode_record(data)
-                            fh.write(framed)
-                            written += len(framed)
-                        labels += rows
-                        futures += frows
-                        advance(len(rows))
-                paths.append(path)
-    finally:
-        if pool:
-            pool.shutdown(cancel_futures=True)
+    with _progress(config.scenes, show_progress) as advance:
+        writer = _SetWriter(config, out, tasks, advance)
+        try:
+            if workers > 1:
+                run_pool([t for _, t in tasks], workers, _chunk_job,
+                         PoolCallbacks(done=writer.add, failed=writer.failed,
+                                       tick=lambda key, count: None))
+            else:
+                for key, (_, task) in enumerate(tasks):
+                    writer.add(key, _chunk(task))
+        finally:
+            writer.close()  # an unfinished record file is dropped (the run's staging folder)
+    labels, futures, paths, written = writer.labels, writer.futures, writer.paths, writer.written
     _write_labels(out / SCENES_NAME, labels)
     if config.resample:
         from preprocess.shards.futures import write_futures
@@ -307,6 +294,89 @@ def _generate_into(config: SynthConfig, out: Path, workers: int,
         indent=2,
     )
     return GenerateSummary(out, paths, config.scenes, written, wall, workers)
+
+
+class GenerationFailedError(RuntimeError):
+    """A chunk of scenes could not be generated (its worker died or raised).
+
+    Attributes:
+        first_scene, last_scene: the scene indices the chunk held.
+        file: the record file they belong to.
+    """
+
+    def __init__(self, first_scene: int, last_scene: int, file: str, why: str) -> None:
+        self.first_scene, self.last_scene, self.file = first_scene, last_scene, file
+        super().__init__(f"scenes {first_scene}..{last_scene} of {file}: {why}")
+
+
+def _chunk_job(task: tuple[SynthConfig, list[int]], on_scenario: Any = None) -> Any:
+    """`run_pool` job: one chunk (the pool's progress callback is not used)."""
+    return _chunk(task)
+
+
+class _SetWriter:
+    """Writes chunk results in task order, each record file whole (atomically), as they come.
+
+    Results may arrive out of order (several workers); those ahead of the next one wait in
+    ``pending``, so the files do not depend on the number of workers.
+    """
+
+    def __init__(self, config: SynthConfig, out: Path,
+                 tasks: list[tuple[int, tuple[SynthConfig, list[int]]]], advance: Any) -> None:
+        self.config, self.out, self.tasks, self.advance = config, out, tasks, advance
+        self.last_of_file = {f: key for key, (f, _) in enumerate(tasks)}
+        self.pending: dict[int, Any] = {}
+        self.next_key = 0
+        self.labels: list[dict[str, Any]] = []
+        self.futures: list[dict[str, Any]] = []
+        self.paths: list[Path] = []
+        self.written = 0
+        self._file: contextlib.ExitStack | None = None
+        self._fh: Any = None
+
+    def add(self, key: int, result: Any) -> None:
+        """Take chunk ``key``'s result; write every chunk that is now next in order."""
+        self.pending[key] = result
+        while self.next_key in self.pending:
+            self._write(self.next_key, self.pending.pop(self.next_key))
+            self.next_key += 1
+
+    def failed(self, key: int, why: str) -> None:
+        """Stop the run: raised inside the pool, which then stops its workers."""
+        f, (_, indices) = self.tasks[key]
+        raise GenerationFailedError(indices[0], indices[-1], self.config.file_name(f), why)
+
+    def close(self) -> None:
+        """Close a record file left open by an interrupted run (its temporary is dropped)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = self._file = None
+
+    def _write(self, key: int, result: Any) -> None:
+        from preprocess.womd.tfrecord import encode_record
+
+        f = self.tasks[key][0]
+        path = self.out / self.config.file_name(f)
+        if self._fh is None:
+            self._file = contextlib.ExitStack()
+            tmp = self._file.enter_context(atomic_path(path))
+            self._fh = self._file.enter_context(open(tmp, "wb"))
+        records, rows, frows = result
+        for row in rows:  # where each scene's record lies
+            row["file"] = path.name
+            row["record_index"] = row["index"] - self.config.file_scenes(f).start
+        for data in records:
+            framed = encode_record(data)
+            self._fh.write(framed)
+            self.written += len(framed)
+        self.labels += rows
+        self.futures += frows
+        self.advance(len(rows))
+        if key == self.last_of_file[f]:  # the file is whole: rename it into place
+            assert self._file is not None
+            self._file.close()
+            self._file = self._fh = None
+            self.paths.append(path)
 
 
 def _write_labels(path: Path, rows: list[dict[str, Any]]) -> None:
