@@ -73,7 +73,12 @@ def generate_cmd(
 ) -> None:
     """Run `synth.generate.run_generate`."""
     from synth.families import FAMILIES
-    from synth.generate import GenerationFailedError, SynthConfig, run_generate
+    from synth.generate import (
+        ExistingSetError,
+        GenerationFailedError,
+        SynthConfig,
+        run_generate,
+    )
 
     names = [n for item in (families or list(FAMILIES)) for n in item.split(",") if n]
     try:
@@ -92,6 +97,12 @@ def generate_cmd(
     except KeyboardInterrupt:
         exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
                          f"first); what {out} held before is unchanged")
+    except ExistingSetError as exc:
+        found = ", ".join(p.name for p in exc.files[:3]) + (", ..." if len(exc.files) > 3
+                                                            else "")
+        _fail(ValueError(f"--out {exc.folder}: already holds a generated set "
+                         f"({len(exc.files)} files: {found}); give another --out, or "
+                         "--overwrite to replace that set whole"))
     except (ValueError, OSError) as exc:
         _fail(exc, options=True)
         return
@@ -149,5 +160,7 @@ def benchmark_cmd(
 
     try:
         run_benchmark(name, out, workers=workers, scale=scale)
-    except (ValueError, OSError) as exc:
+    except FieldError as exc:
+        _fail(exc, options=exc.owner == "run_benchmark")  # --scale; a SynthConfig field is not
+    except (ValueError, OSError) as exc:  # an option of this command
         _fail(exc)

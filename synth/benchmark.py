@@ -22,6 +22,7 @@ from typing import Any, Final
 import numpy as np
 
 from rapio.atomic import atomic_write_json
+from rapio.errors import FieldError
 from synth.generate import SynthConfig, read_labels, run_generate
 
 
@@ -187,7 +188,7 @@ def run_benchmark(
     if name not in BENCHMARKS:
         raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(BENCHMARKS)}")
     if not 0.0 < scale <= 1.0:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
+        raise FieldError("run_benchmark", "scale", f"scale must be in (0, 1], got {scale}")
     out = Path(out_dir)
     report: dict[str, Any] = {
         "benchmark": name,

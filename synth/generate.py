@@ -53,7 +53,18 @@ STATS_FILES: Final[tuple[str, ...]] = ("stats/synth-stats.png", "stats/synth-sta
 
 
 class ExistingSetError(ValueError):
-    """The output folder already holds a generated set (and overwriting was not asked)."""
+    """The output folder already holds a generated set (and overwriting was not asked).
+
+    Attributes:
+        folder: the output folder.
+        files: the set's files found there.
+    """
+
+    def __init__(self, folder: Path, files: list[Path]) -> None:
+        self.folder, self.files = folder, files
+        names = ", ".join(p.name for p in files[:3]) + (", ..." if len(files) > 3 else "")
+        super().__init__(f"{folder}: already holds a generated set ({len(files)} files: "
+                         f"{names}); pass overwrite=True to replace that set whole")
 
 
 def set_files(out_dir: Path) -> list[Path]:
@@ -237,10 +248,7 @@ def run_generate(
         raise FieldError("run_generate", "out", f"{out}: a regular file, not a folder")
     existing = set_files(out) if out.is_dir() else []
     if existing and not overwrite:
-        names = ", ".join(p.name for p in existing[:3]) + (", ..." if len(existing) > 3 else "")
-        raise ExistingSetError(
-            f"--out {out}: already holds a generated set ({len(existing)} files: {names}); "
-            "give another --out, or --overwrite to replace that set whole")
+        raise ExistingSetError(out, existing)
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".synth-staging-", dir=out))
     try:

@@ -197,6 +197,8 @@ BAD_VALUES = [
      "GiB in memory"),
     (["synth", "generate", "--out", "{empty}/s", "--scenes", "2", "--start",
       "9223372036854775807"], "--start: SynthConfig.start: scene indices are int64"),
+    (["synth", "benchmark", "synth-v1", "--out", "{empty}/b", "--scale", "2"],
+     "--scale: scale must be in (0, 1], got 2.0"),
     # figures are PNG files, their numbers beside them as .json
     (["plot", "forecast", "--cvae", "{empty}", "--biaser", "{empty}", "--data", "{empty}",
       "--out", "{empty}/fig.json"], "give a name ending in .png"),
