@@ -29,6 +29,7 @@ never minFDE: this phase cannot change the unbiased model.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
@@ -57,6 +58,7 @@ from models.objectives import (
     sample_sigma,
 )
 from models.risk import cvar_from_sorted
+from rapio.errors import FieldError
 from rapio.progress import progress_bar
 
 BatchT_contra = TypeVar("BatchT_contra", contravariant=True)
@@ -157,24 +159,113 @@ class Algorithm1Config:
         for name in ("k1", "k2", "val_risk_samples"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"Algorithm1Config.{name} must be an integer >= 1, "
+                raise FieldError("Algorithm1Config", name,
+                                 f"Algorithm1Config.{name} must be an integer >= 1, "
                                  f"got {value!r}")
         if not self.asymmetry > 0:
-            raise ValueError(f"Algorithm1Config.asymmetry must be > 0, got {self.asymmetry!r}")
+            raise FieldError("Algorithm1Config", "asymmetry",
+                             f"Algorithm1Config.asymmetry must be > 0, got {self.asymmetry!r}")
         for name, enum in (("rho_form", RhoForm), ("sigma_sampler", SigmaSampler),
                            ("latent_sampling", LatentSampling), ("selection", BiaserSelection)):
             try:
                 object.__setattr__(self, name, enum(getattr(self, name)))
             except ValueError as exc:
                 choices = [m.value for m in enum]
-                raise ValueError(f"Algorithm1Config.{name} must be one of {choices}, "
+                raise FieldError("Algorithm1Config", name,
+                                 f"Algorithm1Config.{name} must be one of {choices}, "
                                  f"got {getattr(self, name)!r}") from exc
+        object.__setattr__(self, "val_sigmas", tuple(self.val_sigmas))
         if not self.val_sigmas:
-            raise ValueError("Algorithm1Config.val_sigmas must not be empty")
+            raise FieldError("Algorithm1Config", "val_sigmas",
+                             "Algorithm1Config.val_sigmas must not be empty")
         for sigma in self.val_sigmas:
             if not 0.0 <= sigma <= 1.0:
-                raise ValueError(f"Algorithm1Config.val_sigmas entries must lie in [0, 1], "
+                raise FieldError("Algorithm1Config", "val_sigmas",
+                                 f"Algorithm1Config.val_sigmas entries must lie in [0, 1], "
                                  f"got {sigma!r}")
+
+
+_OWN = "Algorithm1Config"
+FLAT_FIELDS: Final[dict[str, tuple[str, str]]] = {
+    "k1": ("Algorithm1Config", "k1"),
+    "k2": ("Algorithm1Config", "k2"),
+    "asymmetry": ("Algorithm1Config", "asymmetry"),
+    "rho_form": ("Algorithm1Config", "rho_form"),
+    "sigma_sampler": ("Algorithm1Config", "sigma_sampler"),
+    "ratio_start": ("PenaltySchedule", "initial_ratio"),
+    "ratio_growth": ("PenaltySchedule", "growth"),
+    "ratio_max": ("PenaltySchedule", "max_ratio"),
+    "alpha_plus_beta": ("PenaltySchedule", "total"),
+    "latent_sampling": ("Algorithm1Config", "latent_sampling"),
+    "val_sigmas": ("Algorithm1Config", "val_sigmas"),
+    "val_risk_samples": ("Algorithm1Config", "val_risk_samples"),
+    "selection": ("Algorithm1Config", "selection"),
+}
+"""How a family's biaser section names the Algorithm 1 settings in JSON (flat, beside its
+own fields such as ``epochs``): name -> (class, field) of Algorithm1Config or its schedule."""
+
+
+def algorithm1_from_fields(base: Algorithm1Config, data: dict[str, Any],
+                           where: str) -> tuple[Algorithm1Config, dict[str, Any]]:
+    """Split a biaser section's JSON into its Algorithm 1 settings and the other fields.
+
+    The settings are read by their flat names (:data:`FLAT_FIELDS`, the presets' layout) or
+    from an ``"algorithm1"`` object of the same names; each given one replaces the family's
+    default in ``base``.
+
+    Args:
+        base: the family's default settings.
+        data: the section as read from JSON (or a saved config).
+        where: the section's place, e.g. ``didactic.json.biaser`` (for error messages).
+
+    Returns:
+        The settings, and ``data`` without them.
+
+    Raises:
+        ValueError: naming ``where`` and the refused field, e.g. ``...biaser.k2: ...``.
+    """
+    rest = dict(data)
+    nested = rest.pop("algorithm1", None)
+    given = {k: rest.pop(k) for k in list(rest) if k in FLAT_FIELDS}
+    if nested is not None:
+        if not isinstance(nested, dict):
+            raise ValueError(f"{where}.algorithm1: expected an object, got "
+                             f"{type(nested).__name__}")
+        if given:
+            raise ValueError(f"{where}: give the Algorithm 1 settings {sorted(given)} either "
+                             "flat or under algorithm1, not both")
+        unknown = sorted(set(nested) - set(FLAT_FIELDS))
+        if unknown:
+            raise ValueError(f"{where}.algorithm1: unknown field(s) {unknown}; known: "
+                             f"{sorted(FLAT_FIELDS)}")
+        given, where = dict(nested), f"{where}.algorithm1"
+    own = {FLAT_FIELDS[k][1]: v for k, v in given.items() if FLAT_FIELDS[k][0] == _OWN}
+    sched = {FLAT_FIELDS[k][1]: v for k, v in given.items() if FLAT_FIELDS[k][0] != _OWN}
+    if "val_sigmas" in own and isinstance(own["val_sigmas"], list):
+        own["val_sigmas"] = tuple(own["val_sigmas"])
+    try:
+        config = dataclasses.replace(base, schedule=dataclasses.replace(base.schedule, **sched),
+                                     **own)
+    except FieldError as exc:
+        flat = next(k for k, target in FLAT_FIELDS.items() if target == (exc.owner, exc.field))
+        raise FieldError(exc.owner, exc.field, f"{where}.{flat}: {exc}") from exc
+    return config, rest
+
+
+def algorithm1_fields(config: Algorithm1Config) -> dict[str, Any]:
+    """Return the JSON fields of ``config`` under their flat names (the reading's inverse).
+
+    ``val_risk_samples`` is written only when it differs from its default, so a saved config
+    keeps the layout of the configs written before it could be set.
+    """
+    out: dict[str, Any] = {}
+    for flat, (owner, name) in FLAT_FIELDS.items():
+        value = getattr(config if owner == _OWN else config.schedule, name)
+        if flat == "val_risk_samples" and value == VAL_RISK_SAMPLES:
+            continue
+        out[flat] = list(value) if isinstance(value, tuple) else (
+            value.value if isinstance(value, Enum) else value)
+    return out
 
 
 def penalty_weights(schedule: PenaltySchedule, epoch: int) -> tuple[float, float]:

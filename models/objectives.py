@@ -14,6 +14,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from rapio.errors import FieldError
+
 
 class RhoForm(str, Enum):
     """Form of the asymmetric risk loss rho(e), e = r_hat - r, asymmetry s > 0.
@@ -81,16 +83,20 @@ class PenaltySchedule:
 
     def __post_init__(self) -> None:
         if not self.initial_ratio > 0:
-            raise ValueError(f"PenaltySchedule.initial_ratio must be > 0, got {self.initial_ratio}")
+            raise FieldError("PenaltySchedule", "initial_ratio",
+                             f"PenaltySchedule.initial_ratio must be > 0, got {self.initial_ratio}")
         if not self.growth >= 1:
-            raise ValueError(f"PenaltySchedule.growth must be >= 1, got {self.growth}")
+            raise FieldError("PenaltySchedule", "growth",
+                             f"PenaltySchedule.growth must be >= 1, got {self.growth}")
         if not self.max_ratio >= self.initial_ratio:
-            raise ValueError(
+            raise FieldError(
+                "PenaltySchedule", "max_ratio",
                 f"PenaltySchedule.max_ratio must be >= initial_ratio ({self.initial_ratio}), "
                 f"got {self.max_ratio}"
             )
         if not self.total > 0:
-            raise ValueError(f"PenaltySchedule.total must be > 0, got {self.total}")
+            raise FieldError("PenaltySchedule", "total",
+                             f"PenaltySchedule.total must be > 0, got {self.total}")
 
     def ratio(self, epoch: int) -> float:
         """Ratio alpha / beta after `epoch` completed epochs (epoch >= 0)."""

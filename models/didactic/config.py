@@ -7,13 +7,16 @@ Presets are JSON files in ``models/didactic/presets/`` (see :mod:`models.didacti
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from typing import Any, Final
 
-from models.algorithm1 import BiaserSelection
-from models.latent.gaussian import LatentSampling
-from models.objectives import RhoForm, SigmaSampler
+from models.algorithm1 import (
+    Algorithm1Config,
+    algorithm1_fields,
+    algorithm1_from_fields,
+)
+from models.objectives import PenaltySchedule
 from models.training.trainer import LRSchedule
 from riskcore.cost import TTCCostConfig
 from sim.config import DT_S, NUM_FUTURE, NUM_PAST
@@ -184,24 +187,39 @@ class CVAETrainConfig:
         _non_negative("cvae.free_bits", self.free_bits)
 
 
+DIDACTIC_ALGORITHM1: Final[Algorithm1Config] = Algorithm1Config(
+    k1=512, k2=256, asymmetry=200.0,
+    schedule=PenaltySchedule(initial_ratio=3.33, growth=1.5, max_ratio=1e5, total=1.0),
+    val_sigmas=(0.0, 0.5, 0.8, 0.95, 1.0),
+)
+"""The didactic family's Algorithm 1 defaults (the reference code's didactic settings)."""
+
+
 @dataclass(frozen=True)
 class BiaserTrainConfig:
     """Phase 2: the risk-biased encoder trained by Algorithm 1 (CVAE frozen).
+
+    In JSON (presets, saved configs) the fields of ``algorithm1`` sit flat in this section
+    beside the others (``models.algorithm1.FLAT_FIELDS``: k1, k2, asymmetry, rho_form,
+    sigma_sampler, ratio_start, ratio_growth, ratio_max, alpha_plus_beta, val_sigmas,
+    latent_sampling, selection, val_risk_samples), or under ``"algorithm1"``.
 
     Attributes:
         epochs: passes over the training set.
         batch_size: samples per step.
         lr: Adam learning rate.
-        k1: unbiased samples per scene for the reference risk (cached once, sorted).
-        k2: biased samples per scene for the mean cost r_hat.
-        asymmetry: s of the asymmetric risk loss rho (reference 200).
-        rho_form: "continuous" (default, 1 + log(s e) above s e = 1) or "paper".
-        sigma_sampler: "log-uniform" (reference: sigma = (4 - 4^U)/3) or "uniform".
-        ratio_start: initial alpha / beta of the penalty method (reference 3.33).
-        ratio_growth: alpha / beta is multiplied by this after every epoch (reference 1.5).
-        ratio_max: cap on alpha / beta (reference 1e5).
-        alpha_plus_beta: alpha + beta, kept fixed.
-        val_sigmas: risk levels of the per-epoch validation risk error.
+        algorithm1: K1 (unbiased samples per scene of the reference risk, cached once,
+            sorted; reference 512), K2 (biased samples of r_hat; 256), the asymmetry s of rho
+            (reference 200), rho's form ("continuous", default, 1 + log(s e) above s e = 1, or
+            "paper"), the sigma sampler (reference "log-uniform": sigma = (4 - 4^U)/3), the
+            penalty schedule (alpha / beta from 3.33, x 1.5 per epoch, at most 1e5; alpha +
+            beta = 1), the validation risk levels, the latent sampling in training ("rqmc":
+            randomised Sobol points, lower variance of r and r_hat, which the asymmetric loss
+            would otherwise turn into a systematic over-estimate; or "iid", the paper's) and
+            what picks ``best.pt``: "mean_abs_error" (default: the per-scene |risk error(4)|
+            averaged over scenes and validation sigmas, dominated by the sampling noise of 4
+            samples) or "max_abs_mean_error" (the largest |mean risk error(4)|: Table 3's
+            risk error column and its target bound).
         val_size: validation scenes used per epoch (None = all of them).
         train_size: training scenes used by this phase (None = all): the K1 cache costs
             K1 decoder passes and cost evaluations per scene, the dominant CPU cost.
@@ -209,15 +227,6 @@ class BiaserTrainConfig:
         lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
             (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
         lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
-        selection: what picks ``best.pt`` on the validation scenes: "mean_abs_error"
-            (default: the per-scene |risk error(4)| averaged over scenes and ``val_sigmas``,
-            dominated by the sampling noise of 4 samples) or "max_abs_mean_error" (the largest
-            |mean risk error(4)| over ``val_sigmas``: the quantity of Table 3's risk error
-            column and of its target bound).
-        latent_sampling: how the K1 unbiased and K2 biased latents are drawn in training:
-            "rqmc" (randomised Sobol points: lower variance of r and r_hat, which the
-            asymmetric loss would otherwise turn into a systematic over-estimate) or "iid"
-            (the paper).
         sigma_gate: with ``residual``, the offset is multiplied by sigma, so sigma = 0 gives
             exactly the inferred prior (CVaR_0 is the mean: the prior is then the KL-minimal
             solution) and the offset must grow with sigma; without it the encoder learned
@@ -232,52 +241,40 @@ class BiaserTrainConfig:
     epochs: int = 100
     batch_size: int = 512
     lr: float = 1e-4
-    k1: int = 512
-    k2: int = 256
-    asymmetry: float = 200.0
-    rho_form: RhoForm = RhoForm.CONTINUOUS
-    sigma_sampler: SigmaSampler = SigmaSampler.LOG_UNIFORM
-    ratio_start: float = 3.33
-    ratio_growth: float = 1.5
-    ratio_max: float = 1e5
-    alpha_plus_beta: float = 1.0
-    val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.8, 0.95, 1.0)
+    algorithm1: Algorithm1Config = field(default_factory=lambda: DIDACTIC_ALGORITHM1)
     val_size: int | None = None
     train_size: int | None = None
     seed: int = 0
     residual: bool = True
     sigma_gate: bool = True
-    latent_sampling: LatentSampling = LatentSampling.RQMC
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
-    selection: BiaserSelection = BiaserSelection.MEAN_ABS_ERROR
+
+    @classmethod
+    def from_json_fields(cls, data: dict[str, Any], where: str) -> dict[str, Any]:
+        """Fields by name from JSON: the flat Algorithm 1 settings become ``algorithm1``."""
+        config, rest = algorithm1_from_fields(DIDACTIC_ALGORITHM1, data, where)
+        return {**rest, "algorithm1": config}
+
+    def to_json_fields(self) -> dict[str, Any]:
+        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"}
+        return {**out, **algorithm1_fields(self.algorithm1)}
 
     def __post_init__(self) -> None:
-        for name, enum in (("selection", BiaserSelection), ("lr_schedule", LRSchedule),
-                           ("rho_form", RhoForm), ("sigma_sampler", SigmaSampler),
-                           ("latent_sampling", LatentSampling)):
-            _coerce_enum(self, name, enum, f"biaser.{name}")
+        _coerce_enum(self, "lr_schedule", LRSchedule, "biaser.lr_schedule")
         if not 0.0 <= self.lr_min_factor <= 1.0:
             raise ValueError(
                 f"biaser.lr_min_factor must lie in [0, 1], got {self.lr_min_factor!r}"
             )
-        for name in ("epochs", "batch_size", "k1", "k2"):
+        for name in ("epochs", "batch_size"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"biaser.{name} must be an integer >= 1, got {value!r}")
         _positive("biaser.lr", self.lr)
-        _positive("biaser.asymmetry", self.asymmetry)
-        _positive("biaser.ratio_start", self.ratio_start)
-        _positive("biaser.ratio_growth", self.ratio_growth)
-        _positive("biaser.alpha_plus_beta", self.alpha_plus_beta)
-        if self.ratio_max < self.ratio_start:
-            raise ValueError(
-                f"biaser.ratio_max ({self.ratio_max}) must be >= biaser.ratio_start "
-                f"({self.ratio_start})"
-            )
-        for sigma in self.val_sigmas:
-            if not 0.0 <= sigma <= 1.0:
-                raise ValueError(f"biaser.val_sigmas entries must lie in [0, 1], got {sigma!r}")
+        if not isinstance(self.algorithm1, Algorithm1Config):
+            raise ValueError(f"biaser.algorithm1 must be an Algorithm1Config, got "
+                             f"{type(self.algorithm1).__name__}")
         for name in ("val_size", "train_size"):
             value = getattr(self, name)
             if value is not None and (not isinstance(value, int) or value < 1):

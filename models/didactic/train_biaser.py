@@ -30,7 +30,6 @@ from models.didactic.checkpoints import load_cvae, with_todays_defaults
 from models.didactic.config import BiaserTrainConfig, DidacticPreset
 from models.didactic.cvae import DidacticCVAE
 from models.didactic.data import TrajectoryData, head, load_splits, shuffled_batches
-from models.objectives import PenaltySchedule
 from models.training.config_io import to_jsonable
 from models.training.trainer import (
     Selection,
@@ -55,13 +54,7 @@ def cost_config_of(preset: DidacticPreset) -> TTCCostConfig:
 
 def algorithm1_config_of(cfg: BiaserTrainConfig) -> Algorithm1Config:
     """Return the family-independent Algorithm 1 settings of a didactic biaser config."""
-    return Algorithm1Config(
-        k1=cfg.k1, k2=cfg.k2, asymmetry=cfg.asymmetry, rho_form=cfg.rho_form,
-        sigma_sampler=cfg.sigma_sampler,
-        schedule=PenaltySchedule(cfg.ratio_start, cfg.ratio_growth, cfg.ratio_max,
-                                 cfg.alpha_plus_beta),
-        latent_sampling=cfg.latent_sampling, val_sigmas=cfg.val_sigmas,
-        selection=cfg.selection)
+    return cfg.algorithm1
 
 
 def biaser_resolved_config(preset: DidacticPreset, cvae_config: dict[str, Any],
@@ -112,7 +105,7 @@ class BiaserTask(Algorithm1Task[SceneBatch, Any]):
         """
         cfg = self.preset.biaser
         sampling = config.latent_sampling
-        key = {"format": K1_CACHE_FORMAT, "k1": cfg.k1, "seed": cfg.seed,
+        key = {"format": K1_CACHE_FORMAT, "k1": config.k1, "seed": cfg.seed,
                "sampling": sampling.value, "n_train": len(self.train), "n_val": len(self.val),
                "cost": self.cost_config.to_dict(), "cvae_checksum": module_checksum(self.cvae),
                "data_checksum": float(self.train.agent_past.double().sum()
@@ -120,7 +113,7 @@ class BiaserTask(Algorithm1Task[SceneBatch, Any]):
 
         def build() -> dict[str, torch.Tensor]:
             gen = torch.Generator().manual_seed(cfg.seed + CACHE_SEED_OFFSET)
-            return {name: sorted_unbiased_costs(self.cvae, data, cfg.k1, self.cost_config,
+            return {name: sorted_unbiased_costs(self.cvae, data, config.k1, self.cost_config,
                                                 gen, progress=progress,
                                                 desc=f"K1 costs ({name})", sampling=sampling)
                     for name, data in (("train", self.train), ("val", self.val))}
@@ -152,13 +145,14 @@ def train_biaser(
     train = head(head(train, preset.data.train_size), preset.biaser.train_size)
     val = head(head(val, preset.data.val_size), preset.biaser.val_size)
     generator = seeded_setup(preset.biaser.seed, preset.torch_threads)
-    print(f"caching K1={preset.biaser.k1} unbiased costs for {len(train)} + {len(val)} scenes",
+    print(f"caching K1={preset.biaser.algorithm1.k1} unbiased costs for {len(train)} + "
+          f"{len(val)} scenes",
           file=sys.stderr, flush=True)
     task = BiaserTask(preset, cvae, train, val, progress=progress,
                       cache_file=out_dir / K1_CACHE_NAME)
     trainer_cfg = TrainerConfig(
         out_dir=out_dir, epochs=preset.biaser.epochs, seed=preset.biaser.seed,
-        selection_metric="val_" + preset.biaser.selection.metric,
+        selection_metric="val_" + preset.biaser.algorithm1.selection.metric,
         selection=Selection.MIN,
         resumable_fields=("biaser.epochs", "cvae_checkpoint"), progress=progress,
         saved_config_defaults=with_todays_defaults,

@@ -14,7 +14,10 @@ T = TypeVar("T")
 def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
     """Build dataclass ``cls`` from ``data``; nested dataclass fields are built recursively.
 
-    String values of enum-typed fields become the enum member (``"paper"`` ->
+    A class with its own JSON layout says so with a classmethod
+    ``from_json_fields(data, where)`` returning its fields by name (and a method
+    ``to_json_fields()`` that :func:`to_jsonable` writes). String values of enum-typed fields
+    become the enum member (``"paper"`` ->
     ``RhoForm.PAPER``), so configs hold enums end to end; lists become tuples where the field
     is a tuple.
 
@@ -30,6 +33,9 @@ def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
     """
     if not isinstance(data, dict):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")
+    read = getattr(cls, "from_json_fields", None)  # a class with its own JSON layout
+    if read is not None:
+        data = read(data, where)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     unknown = sorted(set(data) - names)
@@ -56,6 +62,9 @@ def dataclass_from_dict(cls: type[T], data: dict[str, Any], where: str) -> T:
 def to_jsonable(obj: Any) -> Any:
     """Dataclasses, enums, tuples and paths as plain JSON values."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        write = getattr(obj, "to_json_fields", None)  # a class with its own JSON layout
+        if write is not None:
+            return to_jsonable(write())
         return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}

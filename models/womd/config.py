@@ -8,9 +8,11 @@ resolved config is saved beside every checkpoint and used to rebuild the model.
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Final
 
+from models.algorithm1 import Algorithm1Config, algorithm1_fields, algorithm1_from_fields
+from models.objectives import PenaltySchedule
 from preprocess.womd.scenario import WOMD_DT_S, WOMD_NUM_FUTURE_STEPS, WOMD_NUM_PAST_STEPS
 
 FAMILY: Final[str] = "womd"
@@ -239,9 +241,21 @@ class WomdCVAETrainConfig:
             _positive_int("cvae.val_max_batches", self.val_max_batches)
 
 
+WOMD_ALGORITHM1: Final[Algorithm1Config] = Algorithm1Config(
+    k1=32, k2=16, asymmetry=30.0,
+    schedule=PenaltySchedule(initial_ratio=1.0, growth=1.5, max_ratio=1e3, total=1.0),
+    val_sigmas=(0.0, 0.5, 0.95),
+)
+"""The WOMD family's Algorithm 1 defaults (the reference code's WOMD settings)."""
+
+
 @dataclass(frozen=True)
 class WomdBiaserTrainConfig:
     """Phase 2: the risk-biased encoder by Algorithm 1 (CVAE frozen).
+
+    In JSON (presets, saved configs) the fields of ``algorithm1`` sit flat in this section
+    beside the others (``models.algorithm1.FLAT_FIELDS``: k1, k2, asymmetry, ...), or under
+    ``"algorithm1"``.
 
     Attributes:
         epochs: passes over the training shards.
@@ -251,23 +265,19 @@ class WomdBiaserTrainConfig:
         grad_clip_norm: gradient-norm clip (None: no clipping).
         lr_schedule: "constant" or "cosine".
         lr_min_factor: final lr of the cosine as a fraction of ``lr``.
-        k1: unbiased samples per scene for the reference risk (reference 32).
-        k2: biased samples per scene for the mean cost (reference 16).
-        asymmetry: s of the asymmetric risk loss (reference 30).
-        rho_form: "continuous" (default) or "paper".
-        sigma_sampler: "log-uniform" (reference) or "uniform".
-        ratio_start: initial alpha / beta (reference 1 for WOMD).
-        ratio_growth: alpha / beta multiplied by this after every epoch (reference 1.5).
-        ratio_max: cap on alpha / beta (reference 1e3).
-        alpha_plus_beta: alpha + beta, kept fixed.
-        val_sigmas: risk levels of the per-epoch validation risk error.
+        algorithm1: the Algorithm 1 settings (``models.algorithm1.Algorithm1Config``): K1
+            unbiased samples per scene of the reference risk (reference 32), K2 biased
+            samples of the mean cost (16), the asymmetry s of rho (30), rho's form
+            ("continuous", default, or "paper"), the sigma sampler ("log-uniform",
+            reference, or "uniform"), the penalty schedule (alpha / beta from 1, x 1.5 per
+            epoch, at most 1e3; alpha + beta = 1), the validation risk levels (0, 0.5,
+            0.95), the latents' sampling in training ("rqmc": randomised Sobol points, lower
+            variance of r and r_hat; or "iid") and what picks ``best.pt``
+            ("mean_abs_error": per-scene |risk error(4)| averaged over scenes and
+            validation sigmas; or "max_abs_mean_error").
         val_max_batches: validation batches per epoch (None: all).
         condition_on_ego_plan: the biased encoder also sees the ego's future (ground truth
             in training and evaluation: the plan), not only its past (paper: past only).
-        latent_sampling: how the K1 and K2 latents are drawn in training: "rqmc"
-            (randomised Sobol points, lower variance of r and r_hat) or "iid".
-        selection: what picks ``best.pt``: "mean_abs_error" (per-scene |risk error(4)|
-            averaged over scenes and ``val_sigmas``) or "max_abs_mean_error".
         seed: seeds initialisation, the stream order, sigma and latent noise.
     """
 
@@ -278,47 +288,30 @@ class WomdBiaserTrainConfig:
     grad_clip_norm: float | None = 1.0
     lr_schedule: str = "constant"
     lr_min_factor: float = 0.0
-    k1: int = 32
-    k2: int = 16
-    asymmetry: float = 30.0
-    rho_form: str = "continuous"
-    sigma_sampler: str = "log-uniform"
-    ratio_start: float = 1.0
-    ratio_growth: float = 1.5
-    ratio_max: float = 1e3
-    alpha_plus_beta: float = 1.0
-    val_sigmas: tuple[float, ...] = (0.0, 0.5, 0.95)
+    algorithm1: Algorithm1Config = field(default_factory=lambda: WOMD_ALGORITHM1)
     val_max_batches: int | None = None
     condition_on_ego_plan: bool = False
-    latent_sampling: str = "rqmc"
-    selection: str = "mean_abs_error"
     seed: int = 0
+
+    @classmethod
+    def from_json_fields(cls, data: dict[str, Any], where: str) -> dict[str, Any]:
+        """Fields by name from JSON: the flat Algorithm 1 settings become ``algorithm1``."""
+        config, rest = algorithm1_from_fields(WOMD_ALGORITHM1, data, where)
+        return {**rest, "algorithm1": config}
+
+    def to_json_fields(self) -> dict[str, Any]:
+        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"}
+        return {**out, **algorithm1_fields(self.algorithm1)}
 
     def __post_init__(self) -> None:
         _check_train("biaser", self.epochs, self.batch_size, self.lr, self.weight_decay,
                      self.grad_clip_norm, self.lr_schedule, self.lr_min_factor)
-        _positive_int("biaser.k1", self.k1)
-        _positive_int("biaser.k2", self.k2)
-        for name in ("asymmetry", "ratio_start", "ratio_growth", "ratio_max",
-                     "alpha_plus_beta"):
-            _positive(f"biaser.{name}", getattr(self, name))
-        if self.rho_form not in ("continuous", "paper"):
-            raise ValueError(f"biaser.rho_form must be 'continuous' or 'paper', "
-                             f"got {self.rho_form!r}")
-        if self.sigma_sampler not in ("log-uniform", "uniform"):
-            raise ValueError(f"biaser.sigma_sampler must be 'log-uniform' or 'uniform', "
-                             f"got {self.sigma_sampler!r}")
-        if not self.val_sigmas or not all(0.0 <= s <= 1.0 for s in self.val_sigmas):
-            raise ValueError(f"biaser.val_sigmas must be a non-empty list in [0, 1], "
-                             f"got {self.val_sigmas!r}")
+        if not isinstance(self.algorithm1, Algorithm1Config):
+            raise ValueError(f"biaser.algorithm1 must be an Algorithm1Config, got "
+                             f"{type(self.algorithm1).__name__}")
         if self.val_max_batches is not None:
             _positive_int("biaser.val_max_batches", self.val_max_batches)
-        if self.latent_sampling not in ("rqmc", "iid"):
-            raise ValueError(f"biaser.latent_sampling must be 'rqmc' or 'iid', "
-                             f"got {self.latent_sampling!r}")
-        if self.selection not in ("mean_abs_error", "max_abs_mean_error"):
-            raise ValueError(f"biaser.selection must be 'mean_abs_error' or "
-                             f"'max_abs_mean_error', got {self.selection!r}")
         if not isinstance(self.condition_on_ego_plan, bool):
             raise ValueError(f"biaser.condition_on_ego_plan must be true or false, "
                              f"got {self.condition_on_ego_plan!r}")

@@ -23,14 +23,11 @@ import torch
 from models.algorithm1 import (
     Algorithm1Config,
     Algorithm1Task,
-    BiaserSelection,
     load_or_build_cache,
     module_checksum,
     unbiased_sorted_costs,
 )
 from models.cost import TTCCostConfig
-from models.latent.gaussian import LatentSampling
-from models.objectives import PenaltySchedule
 from models.training.config_io import to_jsonable
 from models.training.distributed import DistContext, barrier, setup_distributed
 from models.training.trainer import Trainer, TrainResult, seeded_setup
@@ -68,14 +65,7 @@ def cvae_checksum(cvae: WomdCVAE) -> float:
 
 def algorithm1_config(cfg: WomdBiaserTrainConfig) -> Algorithm1Config:
     """Algorithm 1 settings of the preset's biaser section."""
-    return Algorithm1Config(
-        k1=cfg.k1, k2=cfg.k2, asymmetry=cfg.asymmetry, rho_form=cfg.rho_form,  # type: ignore[arg-type]
-        sigma_sampler=cfg.sigma_sampler,  # type: ignore[arg-type]
-        schedule=PenaltySchedule(cfg.ratio_start, cfg.ratio_growth, cfg.ratio_max,
-                                 cfg.alpha_plus_beta),
-        latent_sampling=cfg.latent_sampling,  # type: ignore[arg-type]
-        val_sigmas=tuple(cfg.val_sigmas), selection=cfg.selection,  # type: ignore[arg-type]
-    )
+    return cfg.algorithm1
 
 
 def biaser_resolved_config(preset: WomdPreset, cost: TTCCostConfig, cvae_config: dict[str, Any],
@@ -134,18 +124,21 @@ def cached_costs(adapter: WomdAdapter, train_cache: ShardStream, val: DeviceBatc
 
     Rank 0 builds (or reuses) the file; the other ranks wait for it and read it.
     """
-    key = {"k1": cfg.k1, "seed": cfg.seed, "sampling": cfg.latent_sampling,
+    key = {"k1": cfg.algorithm1.k1, "seed": cfg.seed,
+           "sampling": cfg.algorithm1.latent_sampling.value,
            "cost": cost.to_dict(), "cvae_checksum": checksum,
            "roles": train_cache.roles.value, "train": _files_key(train_cache),
            "val": _files_key(val.stream), "val_samples": val.num_samples()}
-    sampling = LatentSampling(cfg.latent_sampling)
+    sampling = cfg.algorithm1.latent_sampling
 
     def build() -> dict[str, torch.Tensor]:
         generator = torch.Generator().manual_seed(cfg.seed + CACHE_SEED_OFFSET)
         train = unbiased_sorted_costs(adapter, DeviceBatches(train_cache, device),
-                                      train_cache.num_samples, cfg.k1, generator, sampling,
+                                      train_cache.num_samples, cfg.algorithm1.k1, generator,
+                                      sampling,
                                       progress=progress, desc="K1 costs (train)")
-        val_costs = unbiased_sorted_costs(adapter, val, val.num_samples(), cfg.k1, generator,
+        val_costs = unbiased_sorted_costs(adapter, val, val.num_samples(), cfg.algorithm1.k1,
+                                          generator,
                                           sampling, progress=progress, desc="K1 costs (val)")
         return {"train": train, "val": val_costs}
 
@@ -194,8 +187,8 @@ def train_womd_biaser(
     train = ShardStream(data, per_rank, rank=ctx.rank, world_size=ctx.world_size,
                         num_workers=preset.data.num_workers, **stream_args)  # type: ignore[arg-type]
     require_full_batch(train, cfg.batch_size, "biaser.batch_size", ctx)
-    train_cache = ShardStream(data, max(1, CACHE_FORECASTS_PER_CHUNK // cfg.k1), shuffle=False,
-                              drop_last=False, **stream_args)  # type: ignore[arg-type]
+    train_cache = ShardStream(data, max(1, CACHE_FORECASTS_PER_CHUNK // cfg.algorithm1.k1),
+                              shuffle=False, drop_last=False, **stream_args)  # type: ignore[arg-type]
     val_stream = ShardStream(val_data, per_rank, preset.data.shuffle_buffer,
                              RoleAssignment.STORED, cfg.seed, shuffle=False, drop_last=False)
     val = DeviceBatches(val_stream, ctx.device, cfg.val_max_batches)
@@ -219,7 +212,7 @@ def train_womd_biaser(
                                                  weight_decay=cfg.weight_decay),
         train_batches=train_batches, num_batches=train.steps_per_epoch(), val_batches=val,
         train_costs=train_costs, val_costs=val_costs, val_seed=cfg.seed + VAL_SEED_OFFSET)
-    metric = "val_" + BiaserSelection(cfg.selection).metric
+    metric = "val_" + cfg.algorithm1.selection.metric
     trainer_cfg = trainer_config(cfg, out, metric, ("biaser.epochs", f"{RUN_FIELDS}.world_size"),
                                  progress, ctx, train)
     resolved = biaser_resolved_config(preset, cost, cvae_config, cvae_path, checksum, data,

@@ -105,8 +105,9 @@ def network_values() -> dict[str, Any]:
     for sampling in ("rqmc", "iid"):
         preset = dataclasses.replace(
             load_preset("didactic-tiny"),
-            biaser=BiaserTrainConfig(k1=32, k2=8, latent_sampling=sampling,
-                                     val_sigmas=(0.0, 0.5, 0.95, 1.0)))
+            biaser=BiaserTrainConfig(algorithm1=dataclasses.replace(
+                BiaserTrainConfig().algorithm1, k1=32, k2=8, latent_sampling=sampling,
+                val_sigmas=(0.0, 0.5, 0.95, 1.0))))
         data = TensorData(x["agent_past"], x["agent_future"], x["robot_past"],
                           x["robot_future"])
         torch.manual_seed(WEIGHT_SEED)

@@ -46,10 +46,11 @@ def test_reference_preset_has_the_papers_settings() -> None:
     assert (ref.cvae.lr, ref.cvae.batch_size, ref.cvae.epochs) == (1e-4, 512, 100)
     assert (ref.cvae.kl_weight, ref.cvae.free_bits) == (0.3, 0.1)
     assert (ref.biaser.lr, ref.biaser.batch_size, ref.biaser.epochs) == (1e-4, 512, 100)
-    assert (ref.biaser.k1, ref.biaser.k2, ref.biaser.asymmetry) == (512, 256, 200.0)
-    assert (ref.biaser.ratio_start, ref.biaser.ratio_growth, ref.biaser.ratio_max) == (
+    alg = ref.biaser.algorithm1
+    assert (alg.k1, alg.k2, alg.asymmetry) == (512, 256, 200.0)
+    assert (alg.schedule.initial_ratio, alg.schedule.growth, alg.schedule.max_ratio) == (
         3.33, 1.5, 1e5)
-    assert ref.biaser.sigma_sampler == "log-uniform"
+    assert alg.sigma_sampler == "log-uniform"
     assert ref.data.train_size is None and ref.eval.reference_samples == 4096
     assert ref.model.latent_dim == 2 and ref.model.hidden_dim == 64
 

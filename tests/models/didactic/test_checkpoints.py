@@ -32,7 +32,9 @@ def _preset(epochs: int):
     return dataclasses.replace(
         base, data=DataConfig(train_size=None, val_size=None),
         cvae=dataclasses.replace(base.cvae, epochs=epochs, batch_size=100),
-        biaser=dataclasses.replace(base.biaser, epochs=epochs, batch_size=100, k1=16, k2=4))
+        biaser=dataclasses.replace(base.biaser, epochs=epochs, batch_size=100,
+                                   algorithm1=dataclasses.replace(base.biaser.algorithm1,
+                                                                  k1=16, k2=4)))
 
 
 def _drop(path: Path, section: str, *names: str) -> None:
@@ -58,7 +60,7 @@ def test_biaser_checkpoint_without_new_fields_loads_with_todays_defaults(
     _drop(tmp_path / "b" / "best.pt", "biaser", "selection", "lr_schedule", "sigma_gate")
     biaser, config, _ = load_biaser(tmp_path / "b")
     defaults = BiaserTrainConfig()
-    assert config["biaser"]["selection"] == defaults.selection.value
+    assert config["biaser"]["selection"] == defaults.algorithm1.selection.value
     assert config["biaser"]["lr_schedule"] == defaults.lr_schedule.value
     # the one legacy default: biasers saved before the gate existed were ungated
     assert defaults.sigma_gate is True and biaser.sigma_gate is False

@@ -19,6 +19,7 @@ from models.didactic.presets import load_preset
 from models.didactic.train_cvae import train_cvae
 from models.latent.networks import count_parameters
 from models.training.checkpoint import ConfigMismatchError, load_checkpoint, save_checkpoint
+from models.training.config_io import dataclass_from_dict
 from models.training.trainer import LRSchedule, Trainer, TrainerConfig
 
 
@@ -152,8 +153,8 @@ def test_didactic_preset_cvae_is_the_one_the_fde_study_chose() -> None:
     # with that CVAE the biaser's best.pt by mean per-scene |error| over sigma 0..1 was
     # +0.023 at sigma 0.8 on Table 3; selected by the largest |mean error| over sigma <= 0.95
     # (sigma 1's finite-K1 target is biased low) it is +0.013
-    assert preset.biaser.selection == "max_abs_mean_error"
-    assert preset.biaser.val_sigmas == (0.0, 0.5, 0.8, 0.95)
+    assert preset.biaser.algorithm1.selection == "max_abs_mean_error"
+    assert preset.biaser.algorithm1.val_sigmas == (0.0, 0.5, 0.8, 0.95)
     assert preset.eval.sigmas == (0.0, 0.3, 0.5, 0.8, 0.95, 1.0)
 
 
@@ -164,8 +165,9 @@ def test_biaser_cosine_lr_of_the_last_step(tmp_path: Path, data) -> None:
     preset = _preset(1)
     train_cvae(preset, tmp_path / "cvae", progress=False, data=data)
     preset = dataclasses.replace(preset, biaser=dataclasses.replace(
-        preset.biaser, epochs=1, batch_size=100, k1=32, k2=4, lr=0.004, train_size=None,
-        val_size=None, lr_schedule="cosine", lr_min_factor=0.1))
+        preset.biaser, epochs=1, batch_size=100, lr=0.004, train_size=None,
+        val_size=None, lr_schedule="cosine", lr_min_factor=0.1,
+        algorithm1=dataclasses.replace(preset.biaser.algorithm1, k1=32, k2=4)))
     train_biaser(preset, tmp_path / "cvae", tmp_path / "biaser", progress=False, data=data)
     # 300 scenes / batch 100 = 3 steps; the last ran at progress 2/3: 0.1 + 0.9 * 0.25
     lr = load_checkpoint(tmp_path / "biaser" / "last.pt")["optimizer"]["param_groups"][0]["lr"]
@@ -185,8 +187,9 @@ def test_biaser_selection_by_the_largest_mean_risk_error(tmp_path: Path, data) -
     preset = _preset(1)
     train_cvae(preset, tmp_path / "cvae", progress=False, data=data)
     preset = dataclasses.replace(preset, biaser=dataclasses.replace(
-        preset.biaser, epochs=3, batch_size=100, k1=32, k2=4, train_size=None, val_size=None,
-        val_sigmas=(0.0, 0.8), selection="max_abs_mean_error"))
+        preset.biaser, epochs=3, batch_size=100, train_size=None, val_size=None,
+        algorithm1=dataclasses.replace(preset.biaser.algorithm1, k1=32, k2=4,
+                                       val_sigmas=(0.0, 0.8), selection="max_abs_mean_error")))
     result = train_biaser(preset, tmp_path / "cvae", tmp_path / "biaser", progress=False,
                           data=data)
     rows = [json.loads(line)
@@ -197,4 +200,4 @@ def test_biaser_selection_by_the_largest_mean_risk_error(tmp_path: Path, data) -
     assert result.best_epoch == 1 + worst.index(min(worst))
     assert load_checkpoint(tmp_path / "biaser" / "best.pt")["epoch"] == result.best_epoch
     with pytest.raises(ValueError, match="biaser.selection"):
-        BiaserTrainConfig(selection="median")
+        dataclass_from_dict(BiaserTrainConfig, {"selection": "median"}, "biaser")

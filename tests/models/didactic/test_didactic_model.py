@@ -16,6 +16,7 @@ from models.latent.gaussian import (
 )
 from models.latent.networks import count_parameters
 from models.risk import cvar, cvar_from_sorted
+from models.training.config_io import dataclass_from_dict
 
 
 def _past(batch: int, seed: int = 0) -> torch.Tensor:
@@ -126,6 +127,6 @@ def test_config_errors_name_the_field() -> None:
     with pytest.raises(ValueError, match="model.hidden_dim"):
         ModelConfig(hidden_dim=0)
     with pytest.raises(ValueError, match="biaser.sigma_sampler"):
-        BiaserTrainConfig(sigma_sampler="gaussian")
+        dataclass_from_dict(BiaserTrainConfig, {"sigma_sampler": "gaussian"}, "biaser")
     with pytest.raises(ValueError, match="biaser.ratio_max"):
-        BiaserTrainConfig(ratio_start=10.0, ratio_max=1.0)
+        dataclass_from_dict(BiaserTrainConfig, {"ratio_start": 10.0, "ratio_max": 1.0}, "biaser")

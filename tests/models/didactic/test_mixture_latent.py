@@ -34,7 +34,9 @@ def _preset(name: str):  # type: ignore[no-untyped-def]
     return dataclasses.replace(
         base, data=DataConfig(train_size=None, val_size=None),
         cvae=dataclasses.replace(base.cvae, epochs=1, batch_size=100),
-        biaser=dataclasses.replace(base.biaser, epochs=1, batch_size=100, k1=32, k2=6))
+        biaser=dataclasses.replace(base.biaser, epochs=1, batch_size=100,
+                                   algorithm1=dataclasses.replace(base.biaser.algorithm1,
+                                                                  k1=32, k2=6)))
 
 
 def test_presets_name_their_latent() -> None:

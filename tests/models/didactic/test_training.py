@@ -38,7 +38,9 @@ def _preset(epochs: int = 2):
         base,
         data=DataConfig(train_size=None, val_size=None),
         cvae=dataclasses.replace(base.cvae, epochs=epochs, batch_size=100),
-        biaser=dataclasses.replace(base.biaser, epochs=epochs, batch_size=100, k1=64, k2=8),
+        biaser=dataclasses.replace(base.biaser, epochs=epochs, batch_size=100,
+                                   algorithm1=dataclasses.replace(base.biaser.algorithm1,
+                                                                  k1=64, k2=8)),
     )
 
 
@@ -112,8 +114,8 @@ def test_biaser_training_moves_the_risk_error_toward_zero(tmp_path: Path) -> Non
     preset = dataclasses.replace(
         base, data=DataConfig(),
         cvae=CVAETrainConfig(epochs=6, batch_size=100, lr=3e-3),
-        biaser=BiaserTrainConfig(epochs=6, batch_size=100, lr=5e-3, k1=128, k2=16,
-                                 val_sigmas=(0.95,), ratio_growth=1.5),
+        biaser=BiaserTrainConfig(epochs=6, batch_size=100, lr=5e-3, algorithm1=dataclasses.replace(
+            BiaserTrainConfig().algorithm1, k1=128, k2=16, val_sigmas=(0.95,))),
     )
     train_cvae(preset, tmp_path / "cvae", progress=False, data=pair)
     # lr ~ 0: the residual biaser stays at its initial state, the inferred prior.
