@@ -22,6 +22,7 @@ from typing import Any, Final
 import numpy as np
 
 from rapio.atomic import atomic_write_json
+from rapio.errors import FieldError
 from synth.generate import SynthConfig, read_labels, run_generate
 
 
@@ -134,7 +135,7 @@ def constant_velocity_fde(shards: Path, raw: Path) -> dict[str, dict[str, float]
     Samples whose predicted agent is invalid at the last future step are skipped and counted
     (WOMD's rule, docs/sources.md section 3); none are in synth-v1, whose pair is valid throughout.
     """
-    from models.baselines import constant_velocity_batch
+    from models.womd.baselines import constant_velocity_batch
     from preprocess.data.loader import iter_batches
 
     family = {r["scenario_id"]: r["family"] for r in read_labels(raw)}
@@ -187,7 +188,7 @@ def run_benchmark(
     if name not in BENCHMARKS:
         raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(BENCHMARKS)}")
     if not 0.0 < scale <= 1.0:
-        raise ValueError(f"--scale must be in (0, 1], got {scale}")
+        raise FieldError("run_benchmark", "scale", f"scale must be in (0, 1], got {scale}")
     out = Path(out_dir)
     report: dict[str, Any] = {
         "benchmark": name,

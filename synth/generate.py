@@ -17,18 +17,19 @@ new one moves in. Files of the folder that belong to no set are left alone.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import tempfile
 import time
 from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 from preprocess.womd.scenario import SourceFormat
 from rapio.atomic import atomic_path, atomic_write_json
+from rapio.errors import FieldError
 from synth.build import GeneratedScene, encode, generate_scenes
 from synth.families import FAMILIES
 
@@ -52,7 +53,18 @@ STATS_FILES: Final[tuple[str, ...]] = ("stats/synth-stats.png", "stats/synth-sta
 
 
 class ExistingSetError(ValueError):
-    """The output folder already holds a generated set (and overwriting was not asked)."""
+    """The output folder already holds a generated set (and overwriting was not asked).
+
+    Attributes:
+        folder: the output folder.
+        files: the set's files found there.
+    """
+
+    def __init__(self, folder: Path, files: list[Path]) -> None:
+        self.folder, self.files = folder, files
+        names = ", ".join(p.name for p in files[:3]) + (", ..." if len(files) > 3 else "")
+        super().__init__(f"{folder}: already holds a generated set ({len(files)} files: "
+                         f"{names}); pass overwrite=True to replace that set whole")
 
 
 def set_files(out_dir: Path) -> list[Path]:
@@ -91,38 +103,46 @@ class SynthConfig:
         for name in ("scenes", "files"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
-                raise ValueError(f"SynthConfig.{name} must be a positive integer, got {value!r}")
+                raise FieldError("SynthConfig", name,
+                                 f"SynthConfig.{name} must be a positive integer, got {value!r}")
         for name in ("seed", "start", "resample"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 0:
-                raise ValueError(f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
+                raise FieldError("SynthConfig", name,
+                                 f"SynthConfig.{name} must be an integer >= 0, got {value!r}")
         if self.start + self.scenes - 1 > MAX_INDEX:
-            raise ValueError(f"SynthConfig.start: scene indices are int64, so start + scenes - 1 "
+            raise FieldError("SynthConfig", "start",
+                             f"SynthConfig.start: scene indices are int64, so start + scenes - 1 "
                              f"must be at most {MAX_INDEX}, got {self.start + self.scenes - 1}")
         if self.seed > MAX_INDEX:
-            raise ValueError(f"SynthConfig.seed must be at most {MAX_INDEX}, got {self.seed}")
+            raise FieldError("SynthConfig", "seed",
+                             f"SynthConfig.seed must be at most {MAX_INDEX}, got {self.seed}")
         if self.resample > MAX_RESAMPLE:
-            raise ValueError(f"SynthConfig.resample must be at most {MAX_RESAMPLE}, got "
+            raise FieldError("SynthConfig", "resample",
+                             f"SynthConfig.resample must be at most {MAX_RESAMPLE}, got "
                              f"{self.resample}")
         held = self.scenes * self.resample * FUTURE_BYTES
         if held > MAX_FUTURES_BYTES:
-            raise ValueError(
+            raise FieldError(
+                "SynthConfig", "resample",
                 f"SynthConfig.resample: {self.scenes} scenes x {self.resample} futures hold "
                 f"{held / 2**30:.1f} GiB in memory until futures.parquet is written (at most "
                 f"{MAX_FUTURES_BYTES / 2**30:.0f} GiB); generate fewer scenes per run")
         if self.files > self.scenes:
-            raise ValueError(f"SynthConfig.files={self.files} > scenes={self.scenes}")
+            raise FieldError("SynthConfig", "files",
+                             f"SynthConfig.files={self.files} > scenes={self.scenes}")
         if not self.families:
-            raise ValueError("SynthConfig.families must name at least one family")
+            raise FieldError("SynthConfig", "families",
+                             "SynthConfig.families must name at least one family")
         unknown = [f for f in self.families if f not in FAMILIES]
         if unknown:
-            raise ValueError(
-                f"SynthConfig.families: unknown {unknown}; known: {', '.join(FAMILIES)}"
-            )
+            raise FieldError(
+                "SynthConfig", "families",
+                f"SynthConfig.families: unknown {unknown}; known: {', '.join(FAMILIES)}")
         if not self.prefix or "/" in self.prefix:
-            raise ValueError(
-                f"SynthConfig.prefix must be a plain file name part, got {self.prefix!r}"
-            )
+            raise FieldError(
+                "SynthConfig", "prefix",
+                f"SynthConfig.prefix must be a plain file name part, got {self.prefix!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict."""
@@ -217,20 +237,18 @@ def run_generate(
             have are removed too); without it such a folder is refused.
 
     Raises:
-        ValueError: workers < 1, or `out_dir` is a regular file.
+        rapio.errors.FieldError: workers < 1, or `out_dir` is a regular file (and every
+            refused `SynthConfig` field, when the config is built).
         ExistingSetError: `out_dir` holds a set and `overwrite` is False (nothing written).
     """
     if workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {workers}")
+        raise FieldError("run_generate", "workers", f"workers must be >= 1, got {workers}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise ValueError(f"--out {out}: a regular file, not a folder")
+        raise FieldError("run_generate", "out", f"{out}: a regular file, not a folder")
     existing = set_files(out) if out.is_dir() else []
     if existing and not overwrite:
-        names = ", ".join(p.name for p in existing[:3]) + (", ..." if len(existing) > 3 else "")
-        raise ExistingSetError(
-            f"--out {out}: already holds a generated set ({len(existing)} files: {names}); "
-            "give another --out, or --overwrite to replace that set whole")
+        raise ExistingSetError(out, existing)
     out.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".synth-staging-", dir=out))
     try:
@@ -249,45 +267,32 @@ def run_generate(
 
 def _generate_into(config: SynthConfig, out: Path, workers: int,
                    show_progress: bool) -> GenerateSummary:
-    """Write the whole set into the (empty) folder ``out``."""
-    from preprocess.womd.tfrecord import encode_record
+    """Write the whole set into the (empty) folder ``out``.
+
+    With ``workers`` > 1 the chunks run on the project's worker pool
+    (`preprocess.workers.run_pool`, as `rap preprocess`): workers ignore Ctrl-C and die with
+    the parent, and a worker that dies fails the run with the scenes it held named.
+    """
+    from preprocess.workers import PoolCallbacks, run_pool
 
     start = time.perf_counter()
-    labels: list[dict[str, Any]] = []
-    futures: list[dict[str, Any]] = []
-    paths: list[Path] = []
-    written = 0
     tasks = list(_tasks(config))
-    pool = ProcessPoolExecutor(workers) if workers > 1 else None
-    try:
-        jobs = [t for _, t in tasks]
-        # Results come back in task order, and tasks are ordered by file: each file is
-        # written whole (under a temporary name) from its own chunks.
-        results = iter(pool.map(_chunk, jobs) if pool else map(_chunk, jobs))
-        with _progress(config.scenes, show_progress) as advance:
-            for f in range(config.files):
-                path = out / config.file_name(f)
-                chunks = sum(1 for g, _ in tasks if g == f)
-                with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-                    for _ in range(chunks):
-                        records, rows, frows = next(results)
-                        for row in rows:  # where each scene's record lies
-                            row["file"] = path.name
-                            row["record_index"] = row["index"] - config.file_scenes(f).start
-                        for data in records:
-                            framed = encode_record(data)
-                            fh.write(framed)
-                            written += len(framed)
-                        labels += rows
-                        futures += frows
-                        advance(len(rows))
-                paths.append(path)
-    finally:
-        if pool:
-            pool.shutdown(cancel_futures=True)
+    with _progress(config.scenes, show_progress) as advance:
+        writer = _SetWriter(config, out, tasks, advance)
+        try:
+            if workers > 1:
+                run_pool([t for _, t in tasks], workers, _chunk_job,
+                         PoolCallbacks(done=writer.add, failed=writer.failed,
+                                       tick=lambda key, count: None))
+            else:
+                for key, (_, task) in enumerate(tasks):
+                    writer.add(key, _chunk(task))
+        finally:
+            writer.close()  # an unfinished record file is dropped (the run's staging folder)
+    labels, futures, paths, written = writer.labels, writer.futures, writer.paths, writer.written
     _write_labels(out / SCENES_NAME, labels)
     if config.resample:
-        from synth.futures import write_futures
+        from preprocess.shards.futures import write_futures
 
         write_futures(out / FUTURES_NAME, futures, config.resample, config.seed)
     wall = time.perf_counter() - start
@@ -297,6 +302,89 @@ def _generate_into(config: SynthConfig, out: Path, workers: int,
         indent=2,
     )
     return GenerateSummary(out, paths, config.scenes, written, wall, workers)
+
+
+class GenerationFailedError(RuntimeError):
+    """A chunk of scenes could not be generated (its worker died or raised).
+
+    Attributes:
+        first_scene, last_scene: the scene indices the chunk held.
+        file: the record file they belong to.
+    """
+
+    def __init__(self, first_scene: int, last_scene: int, file: str, why: str) -> None:
+        self.first_scene, self.last_scene, self.file = first_scene, last_scene, file
+        super().__init__(f"scenes {first_scene}..{last_scene} of {file}: {why}")
+
+
+def _chunk_job(task: tuple[SynthConfig, list[int]], on_scenario: Any = None) -> Any:
+    """`run_pool` job: one chunk (the pool's progress callback is not used)."""
+    return _chunk(task)
+
+
+class _SetWriter:
+    """Writes chunk results in task order, each record file whole (atomically), as they come.
+
+    Results may arrive out of order (several workers); those ahead of the next one wait in
+    ``pending``, so the files do not depend on the number of workers.
+    """
+
+    def __init__(self, config: SynthConfig, out: Path,
+                 tasks: list[tuple[int, tuple[SynthConfig, list[int]]]], advance: Any) -> None:
+        self.config, self.out, self.tasks, self.advance = config, out, tasks, advance
+        self.last_of_file = {f: key for key, (f, _) in enumerate(tasks)}
+        self.pending: dict[int, Any] = {}
+        self.next_key = 0
+        self.labels: list[dict[str, Any]] = []
+        self.futures: list[dict[str, Any]] = []
+        self.paths: list[Path] = []
+        self.written = 0
+        self._file: contextlib.ExitStack | None = None
+        self._fh: Any = None
+
+    def add(self, key: int, result: Any) -> None:
+        """Take chunk ``key``'s result; write every chunk that is now next in order."""
+        self.pending[key] = result
+        while self.next_key in self.pending:
+            self._write(self.next_key, self.pending.pop(self.next_key))
+            self.next_key += 1
+
+    def failed(self, key: int, why: str) -> None:
+        """Stop the run: raised inside the pool, which then stops its workers."""
+        f, (_, indices) = self.tasks[key]
+        raise GenerationFailedError(indices[0], indices[-1], self.config.file_name(f), why)
+
+    def close(self) -> None:
+        """Close a record file left open by an interrupted run (its temporary is dropped)."""
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = self._file = None
+
+    def _write(self, key: int, result: Any) -> None:
+        from preprocess.womd.tfrecord import encode_record
+
+        f = self.tasks[key][0]
+        path = self.out / self.config.file_name(f)
+        if self._fh is None:
+            self._file = contextlib.ExitStack()
+            tmp = self._file.enter_context(atomic_path(path))
+            self._fh = self._file.enter_context(open(tmp, "wb"))
+        records, rows, frows = result
+        for row in rows:  # where each scene's record lies
+            row["file"] = path.name
+            row["record_index"] = row["index"] - self.config.file_scenes(f).start
+        for data in records:
+            framed = encode_record(data)
+            self._fh.write(framed)
+            self.written += len(framed)
+        self.labels += rows
+        self.futures += frows
+        self.advance(len(rows))
+        if key == self.last_of_file[f]:  # the file is whole: rename it into place
+            assert self._file is not None
+            self._file.close()
+            self._file = self._fh = None
+            self.paths.append(path)
 
 
 def _write_labels(path: Path, rows: list[dict[str, Any]]) -> None:
