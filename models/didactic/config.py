@@ -159,6 +159,11 @@ class CVAETrainConfig:
         lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
             (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
         lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
+        energy_weight: weight of the energy score of prior samples against the observed
+            future added to the loss (0, the paper's loss, by default;
+            ``DidacticCVAE.elbo_loss``).
+        energy_samples: prior samples per scene for that term (per component of a
+            mixture), >= 2.
     """
 
     epochs: int = 100
@@ -170,6 +175,8 @@ class CVAETrainConfig:
     val_samples: int = 16
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    energy_weight: float = 0.0
+    energy_samples: int = 8
 
     def __post_init__(self) -> None:
         _coerce_enum(self, "lr_schedule", LRSchedule, "cvae.lr_schedule")
@@ -182,6 +189,10 @@ class CVAETrainConfig:
         _positive("cvae.lr", self.lr)
         _non_negative("cvae.kl_weight", self.kl_weight)
         _non_negative("cvae.free_bits", self.free_bits)
+        _non_negative("cvae.energy_weight", self.energy_weight)
+        if not isinstance(self.energy_samples, int) or self.energy_samples < 2:
+            raise ValueError(f"cvae.energy_samples must be an integer >= 2, got "
+                             f"{self.energy_samples!r}")
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor, nn
 
 from models.didactic.config import ModelConfig, PastEncoding
+from models.latent.energy import pairwise_distance
 from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
 from models.latent.mixture import (
     GaussianMixture,
@@ -160,8 +161,15 @@ class DidacticCVAE(nn.Module):
         kl_weight: float,
         free_bits: float,
         generator: torch.Generator | None = None,
+        energy_weight: float = 0.0,
+        energy_samples: int = 8,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """Negative ELBO with the KL to the inferred prior (paper eq. 2) and free bits.
+
+        With ``energy_weight`` > 0 the loss adds that weight times the fair energy score of
+        ``energy_samples`` forecasts drawn from the inferred prior against the observed future
+        (:func:`prior_energy_score`): the decoder and the prior encoder are then also trained
+        on what they are sampled from at test time, with a proper scoring rule.
 
         The reconstruction term is the squared error per step summed over x, y and
         averaged over steps (metres^2), i.e. a fixed-variance Gaussian likelihood. The KL of
@@ -173,9 +181,12 @@ class DidacticCVAE(nn.Module):
             kl_weight: weight of the KL term.
             free_bits: nats per latent dimension left unpenalised.
             generator: seeds the posterior sample.
+            energy_weight: weight of the prior samples' energy score (0: the paper's loss).
+            energy_samples: prior samples per scene (per component for a mixture), >= 2.
 
         Returns:
-            The scalar loss and a dict of detached scalars (``recon_m2``, ``kl``).
+            The scalar loss and a dict of detached scalars (``recon_m2``, ``kl``, and
+            ``energy_score`` when its weight is > 0).
         """
         context = self.encode_context(agent_past_m)
         post = self.encode_posterior(context, agent_future_m)
@@ -191,8 +202,12 @@ class DidacticCVAE(nn.Module):
                            + torch.clamp(kl_cat.mean(), min=free_bits))
             loss_mix = recon_mix.mean() + kl_weight * kl_free_mix
             kl_total = kl_cat + kl_cont.sum(-1)
-            return loss_mix, {"recon_m2": recon_mix.mean().detach(),
-                              "kl": kl_total.mean().detach()}
+            parts_mix = {"recon_m2": recon_mix.mean().detach(), "kl": kl_total.mean().detach()}
+            if energy_weight > 0:
+                es = self.prior_energy_score(context, agent_future_m, energy_samples, generator)
+                loss_mix = loss_mix + energy_weight * es.mean()
+                parts_mix["energy_score"] = es.mean().detach()
+            return loss_mix, parts_mix
         assert not isinstance(post, GaussianMixture)
         mu_q, logvar_q = post
         z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
@@ -201,4 +216,48 @@ class DidacticCVAE(nn.Module):
         kl_dim = kl_diag_gaussians(mu_q, logvar_q, context.prior_mu, context.prior_logvar)
         kl_free = torch.clamp(kl_dim.mean(0), min=free_bits).sum()
         loss = recon.mean() + kl_weight * kl_free
-        return loss, {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach()}
+        parts = {"recon_m2": recon.mean().detach(), "kl": kl_dim.sum(-1).mean().detach()}
+        if energy_weight > 0:
+            es = self.prior_energy_score(context, agent_future_m, energy_samples, generator)
+            loss = loss + energy_weight * es.mean()
+            parts["energy_score"] = es.mean().detach()
+        return loss, parts
+
+    def prior_energy_score(
+        self,
+        context: Context,
+        agent_future_m: Tensor,
+        n_samples: int,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """(B,) fair energy score of prior forecasts against the future, differentiable.
+
+        Distances are RMS over steps (``models.latent.energy``). The Gaussian prior is sampled
+        by reparameterisation (n samples); a mixture with n samples of every component, each
+        weighted pi_c / n, so the expectation over the component is an exact sum and the
+        score is differentiable in the weights too. ES = E d(X, y) - 1/2 E d(X, X'): the first
+        mean is the weighted sum, the second the weighted sum over pairs i != j, pairs of one
+        component scaled by n / (n - 1) (unbiased within a component).
+        """
+        if n_samples < 2:
+            raise ValueError(f"energy_samples must be >= 2, got {n_samples}")
+        if context.prior_mixture is not None:
+            z, weights = draw_per_component(context.prior_mixture, n_samples, generator)
+            components = context.prior_mixture.components
+        else:
+            z = sample_diag_gaussian(context.prior_mu, context.prior_logvar, n_samples,
+                                     generator)
+            weights = torch.full(z.shape[:2], 1.0 / n_samples, dtype=z.dtype,
+                                 device=z.device)
+            components = 1
+        samples = self.decode(context, z)
+        w = weights.double()
+        to_obs = (pairwise_distance(samples, agent_future_m.unsqueeze(1)).squeeze(-1)
+                  * w).sum(-1)
+        dist = pairwise_distance(samples, samples)  # (B, Kn, Kn)
+        comp = torch.arange(components, device=z.device).repeat_interleave(n_samples)
+        same = comp[:, None] == comp[None, :]
+        scale = torch.where(same, n_samples / (n_samples - 1), 1.0).to(dist.dtype)
+        scale = scale * (1.0 - torch.eye(scale.shape[0], dtype=dist.dtype, device=z.device))
+        spread = (w[:, :, None] * w[:, None, :] * scale * dist).sum((-1, -2))
+        return to_obs - 0.5 * spread

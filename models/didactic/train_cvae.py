@@ -63,7 +63,9 @@ class CVAETask:
         cfg = self.preset.cvae
         loss, parts = self.cvae.elbo_loss(self.train.agent_past[batch],
                                           self.train.agent_future[batch], cfg.kl_weight,
-                                          cfg.free_bits, generator)
+                                          cfg.free_bits, generator,
+                                          energy_weight=cfg.energy_weight,
+                                          energy_samples=cfg.energy_samples)
         return loss, {"loss": float(loss.detach()), **{k: float(v) for k, v in parts.items()}}
 
     def validate(self, epoch: int) -> dict[str, float]:
