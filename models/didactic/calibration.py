@@ -129,7 +129,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"--tau: every value must be > 0, got {args.tau}", file=sys.stderr)
         return 2
     torch.set_num_threads(1)
-    cvae, _, path = load_cvae(Path(args.cvae))
+    try:
+        cvae, _, path = load_cvae(Path(args.cvae))
+    except ValueError as exc:  # CheckpointError and config errors: one line naming the file
+        print(f"--cvae: {exc}", file=sys.stderr)
+        return 2
     cfg = SimConfig()
     val = load_or_generate(Split.VAL, cfg, cache_dir=Path(args.cache_dir))
     n = min(args.scenes, len(val))

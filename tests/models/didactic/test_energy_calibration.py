@@ -102,3 +102,12 @@ def test_sweep_reports_every_tau_with_the_floor_ordering() -> None:
         for key in ("fde1", "min_fde16", "energy_score", "energy_distance",
                     "energy_distance_final"):
             assert math.isfinite(row[key]["mean"])  # type: ignore[index]
+
+
+def test_calibration_cli_missing_checkpoint_is_one_line(tmp_path: object,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    from models.didactic.calibration import main
+
+    assert main(["--cvae", "/nonexistent/run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("--cvae: /nonexistent/run")

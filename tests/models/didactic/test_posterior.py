@@ -120,3 +120,18 @@ def test_floor_metrics_order_point_below_sampler() -> None:
                       median_samples=128, batch_size=150)
     assert m["min_fde16"]["mean"] < m["point_fde"]["mean"] < m["fde1"]["mean"]
     assert m["energy_score_final"]["mean"] < m["fde1"]["mean"]
+
+
+@pytest.mark.parametrize("argv", [["--scenes", "0"], ["--noise", "0"], ["--median-samples", "0"]])
+def test_cli_bad_values_exit_2_with_one_line(argv: list[str],
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from models.didactic.posterior import main
+
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(argv[0])
+
+
+def test_posterior_refuses_zero_noise() -> None:
+    with pytest.raises(ValueError, match="position_noise_std_m"):
+        pace_posterior(torch.zeros(1, 5, 2), SimConfig(position_noise_std_m=0.0))
