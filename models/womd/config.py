@@ -8,6 +8,7 @@ resolved config is saved beside every checkpoint and used to rebuild the model.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -207,6 +208,11 @@ class WomdCVAETrainConfig:
             "energy_score" (the energy score of the samples against the ground truth over
             whole trajectories, a proper scoring rule) or "energy_score_final" (the same on
             final positions). All are logged whichever picks.
+        energy_weight: weight of the prior-sample energy score added to the ELBO (metres;
+            0, the default, is the paper's loss): decoded draws from the inferred prior
+            scored against the recorded future by a proper scoring rule, so the prior and
+            the decoder are trained on what a forecast samples (WomdCVAE.elbo_loss).
+        energy_samples: prior draws per scene for that term (per component for a mixture).
     """
 
     epochs: int = 200
@@ -224,9 +230,20 @@ class WomdCVAETrainConfig:
     val_samples: int = 16
     val_max_batches: int | None = None
     selection: str = "min_fde"
+    energy_weight: float = 0.0
+    energy_samples: int = 8
 
     def __post_init__(self) -> None:
         _choice("cvae.selection", self.selection, CVAESelection)
+        if isinstance(self.energy_weight, bool) or not isinstance(
+                self.energy_weight, (int, float)) or not self.energy_weight >= 0 \
+                or not math.isfinite(self.energy_weight):
+            raise ValueError(f"cvae.energy_weight must be a finite number >= 0, "
+                             f"got {self.energy_weight!r}")
+        _positive_int("cvae.energy_samples", self.energy_samples)
+        if self.energy_samples < 2:
+            raise ValueError(f"cvae.energy_samples must be >= 2 (the energy score's spread "
+                             f"term needs two draws), got {self.energy_samples!r}")
         _check_train("cvae", self.epochs, self.batch_size, self.lr, self.weight_decay,
                      self.grad_clip_norm, self.lr_schedule, self.lr_min_factor)
         _positive("cvae.kl_weight", self.kl_weight)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from models.latent.energy import masked_energy_score, mixture_energy_weights
 from models.latent.gaussian import kl_diag_gaussians, sample_diag_gaussian
 from models.latent.mixture import (
     GaussianMixture,
@@ -125,6 +126,8 @@ class WomdCVAE(nn.Module):
         free_bits: float,
         generator: torch.Generator | None = None,
         log_noise_m: Tensor | None = None,
+        energy_weight: float = 0.0,
+        energy_samples: int = 8,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """Negative ELBO with the KL to the inferred prior (paper eq. 2) and free bits.
 
@@ -143,16 +146,29 @@ class WomdCVAE(nn.Module):
 
         Scenes with no valid future step contribute no reconstruction term.
 
+        Prior-sample term (``energy_weight`` > 0): ``energy_weight`` times the energy score
+        (``models.latent.energy.masked_energy_score``, metres, over the valid steps) of
+        ``energy_samples`` reparameterised draws from the inferred prior, decoded, against
+        the recorded future, averaged over the batch. The energy score is a strictly proper
+        scoring rule, so this term is minimised by the true conditional distribution: it
+        trains the prior and the decoder on what a forecast actually samples, which the
+        ELBO does not (its reconstruction sees posterior samples only). A mixture draws
+        ``energy_samples`` per component, weighted so that the score is exact in the
+        component (``mixture_energy_weights``). With weight 0 nothing is drawn and the loss
+        is the ELBO's, bit for bit.
+
         Args:
             batch: loader batch on the model's device.
             kl_weight: weight of the KL term.
             free_bits: nats per latent dimension left unpenalised.
             generator: seeds the posterior sample.
             log_noise_m: learned log noise scale, or None for the reference's form.
+            energy_weight: weight of the prior-sample energy score (0: the paper's loss).
+            energy_samples: prior draws per scene (per component for a mixture), >= 2.
 
         Returns:
             The scalar loss and detached scalars ``recon_m2``, ``kl``, ``ade_m`` (and
-            ``noise_m`` with a learned noise).
+            ``noise_m`` with a learned noise, ``energy_m`` with the prior-sample term).
         """
         encoding = self.encode(batch)
         prior = self.prior(encoding)
@@ -191,10 +207,33 @@ class WomdCVAE(nn.Module):
         parts = {"recon_m2": recon.mean().detach(), "kl": kl_total.mean().detach(),
                  "ade_m": ade.mean().detach()}
         if log_noise_m is None:
-            return recon.mean() + kl_weight * kl_free, parts
-        log_sigma = log_noise_m.float()
-        nll = ((sq * w).sum(-1) * (0.5 * torch.exp(-2.0 * log_sigma))
-               + 2.0 * log_sigma * w.sum(-1))
-        loss = (nll.mean() + kl_weight * kl_free) / FUTURE_STEPS
-        parts["noise_m"] = log_sigma.detach().exp()
+            loss = recon.mean() + kl_weight * kl_free
+        else:
+            log_sigma = log_noise_m.float()
+            nll = ((sq * w).sum(-1) * (0.5 * torch.exp(-2.0 * log_sigma))
+                   + 2.0 * log_sigma * w.sum(-1))
+            loss = (nll.mean() + kl_weight * kl_free) / FUTURE_STEPS
+            parts["noise_m"] = log_sigma.detach().exp()
+        if energy_weight > 0.0:
+            score = self.prior_energy_score(encoding, prior, future, valid, energy_samples,
+                                            generator)
+            loss = loss + energy_weight * score.mean()
+            parts["energy_m"] = score.mean().detach()
         return loss, parts
+
+    def prior_energy_score(self, encoding: SceneEncoding, prior: LatentDist, future: Tensor,
+                           valid: Tensor, n_samples: int,
+                           generator: torch.Generator | None = None) -> Tensor:
+        """(B,) energy score of decoded prior draws against the future, differentiable.
+
+        ``n_samples`` reparameterised draws (per component, weighted exactly in the
+        component, for a mixture); see :meth:`elbo_loss`.
+        """
+        if isinstance(prior, GaussianMixture):
+            z, _ = draw_per_component(prior, n_samples, generator)
+            obs_w, pair_w = mixture_energy_weights(prior.weights(), n_samples)
+            pred = self.decode(encoding, z).float()
+            return masked_energy_score(pred, future.float(), valid, pair_w, obs_w)
+        z = sample_diag_gaussian(prior[0], prior[1], n_samples, generator)
+        pred = self.decode(encoding, z).float()
+        return masked_energy_score(pred, future.float(), valid)

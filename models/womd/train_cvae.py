@@ -142,18 +142,22 @@ class ElboLoss(nn.Module):
     """The CVAE's negative ELBO as a ``forward`` (what DistributedDataParallel wraps)."""
 
     def __init__(self, cvae: WomdCVAE, kl_weight: float, free_bits: float,
-                 noise: NoiseScale | None = None) -> None:
+                 noise: NoiseScale | None = None, energy_weight: float = 0.0,
+                 energy_samples: int = 8) -> None:
         super().__init__()
         self.cvae = cvae
         self.kl_weight = kl_weight
         self.free_bits = free_bits
         self.noise = noise
+        self.energy_weight = energy_weight
+        self.energy_samples = energy_samples
 
     def forward(self, batch: TorchSampleBatch, generator: torch.Generator | None
                 ) -> tuple[Tensor, dict[str, Tensor]]:
         """Loss and detached parts of one batch (see :meth:`WomdCVAE.elbo_loss`)."""
         log_noise = None if self.noise is None else self.noise.log_sigma
-        return self.cvae.elbo_loss(batch, self.kl_weight, self.free_bits, generator, log_noise)
+        return self.cvae.elbo_loss(batch, self.kl_weight, self.free_bits, generator, log_noise,
+                                   self.energy_weight, self.energy_samples)
 
 
 def wrap_ddp(module: nn.Module, ctx: DistContext) -> nn.Module:
@@ -236,7 +240,8 @@ class WomdCVAETask:
         if ReconForm(cfg.recon) is ReconForm.LEARNED_NOISE:
             self.noise = NoiseScale(cfg.noise_init_m).to(ctx.device)
             self.modules["recon_noise"] = self.noise
-        self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits, self.noise), ctx)
+        self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits, self.noise,
+                                      cfg.energy_weight, cfg.energy_samples), ctx)
         self._steps = train.steps_per_epoch()  # read per step by the lr schedule: cached
 
     def make_optimizer(self) -> torch.optim.Optimizer:
