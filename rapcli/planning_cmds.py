@@ -1,4 +1,4 @@
-"""Commands of the risk / simulator / planner area: `rap sim ...`, `rap plan`, benchmarks, plots.
+"""Commands of the planner area: `rap plan`, `rap plan-closed-loop`, benchmarks, plots.
 
 Heavy libraries (torch, matplotlib) are imported inside the command functions so that
 `rap --help` stays fast. Option values are checked by `rapcli.validate` callbacks before
@@ -14,7 +14,7 @@ import typer
 
 from planning.modes import RowSet  # torch-free module: cheap at start-up
 from rapcli import validate
-from rapcli.apps import app, bench_app, plot_app, sim_app
+from rapcli.apps import app, bench_app, plot_app
 
 _SCENES = validate.enum_values("sim.scenes:EvalScene")
 
@@ -32,59 +32,23 @@ def _library_error(option: str | None, exc: Exception) -> typer.Exit:
     return typer.Exit(2)
 
 
-@sim_app.command("generate")
-def sim_generate(
-    split: Annotated[
-        list[str] | None,
-        typer.Option(
-            "--split", help="Split(s) to generate: train, val, test (default: all).",
-            callback=validate.enum_values("sim.dataset:Split"),
-        ),
-    ] = None,
-    cache_dir: Annotated[
-        Path, typer.Option(help="Folder of the cached datasets.", callback=validate.out_dir)
-    ] = Path("runs/didactic/data"),
-    size: Annotated[
-        int | None,
-        typer.Option(
-            help="Episodes per split (default: 100000 / 10000 / 30000).", callback=validate.positive
-        ),
-    ] = None,
-    pedestrian_speed_scale: Annotated[
-        float,
-        typer.Option(
-            help="Factor on both pedestrian speeds (0.75 = the paper's test shift).",
-            callback=validate.positive_float,
-        ),
-    ] = 1.0,
-) -> None:
-    """Generate the seeded didactic datasets once and store them (reused afterwards)."""
-    import time
-
-    from rich.console import Console
-
-    from sim.config import SimConfig
-    from sim.dataset import Split, generate_splits
-
-    console = Console()
-    splits = [Split(s) for s in split] if split else list(Split)
-    config = SimConfig(pedestrian_speed_scale=pedestrian_speed_scale)
-    start = time.perf_counter()
-    with console.status("generating didactic datasets..."):
-        paths = generate_splits(splits, config, cache_dir, size)
-    for s, path in paths.items():
-        console.print(f"{s.value}: {path}")
-    console.print(
-        f"done in {time.perf_counter() - start:.1f} s (config hash {config.config_hash()})"
-    )
+def _pair(cvae: Path | None, biaser: Path | None, cvae_dir: Path | None,
+          biaser_dir: Path | None) -> tuple[Path | None, Path | None]:
+    """Return the pair of `--cvae`/`--biaser` (or their old names); a biaser needs its CVAE."""
+    cvae = validate.alias(cvae, cvae_dir, "--cvae", "--cvae-dir")
+    biaser = validate.alias(biaser, biaser_dir, "--biaser", "--biaser-dir")
+    if biaser is not None and cvae is None:
+        raise typer.BadParameter("a biaser needs the CVAE it was trained on: give --cvae too",
+                                 param_hint="--biaser")  # fmt: skip
+    return cvae, biaser
 
 
-def _needs_cvae(cvae_dir: Path | None, biaser_dir: Path | None) -> None:
-    if biaser_dir is not None and cvae_dir is None:
-        raise typer.BadParameter(
-            "a biaser needs the CVAE it was trained on: give --cvae-dir too",
-            param_hint="--biaser-dir",
-        )
+# The names `rap eval`, `rap train biaser` and `rap plan-closed-loop` use; the old
+# --cvae-dir / --biaser-dir stay accepted (hidden from the help).
+_OldCvaeOpt = Annotated[Path | None, typer.Option("--cvae-dir", hidden=True,
+                                                  callback=validate.run_dir)]
+_OldBiaserOpt = Annotated[Path | None, typer.Option("--biaser-dir", hidden=True,
+                                                    callback=validate.run_dir)]
 
 
 @app.command("plan")
@@ -128,16 +92,18 @@ def plan(
             help="Pedestrian speed scale of the sweep rows.", callback=validate.positive_float
         ),
     ] = 1.0,
-    cvae_dir: Annotated[
+    cvae: Annotated[
         Path | None,
         typer.Option(
             help="Trained CVAE run folder (for cvae / rap rows).", callback=validate.run_dir
         ),
     ] = None,
-    biaser_dir: Annotated[
+    biaser: Annotated[
         Path | None,
         typer.Option(help="Trained biaser run folder (for rap rows).", callback=validate.run_dir),
     ] = None,
+    cvae_dir: _OldCvaeOpt = None,
+    biaser_dir: _OldBiaserOpt = None,
     out: Annotated[
         Path, typer.Option(help="Output folder.", callback=validate.out_dir)
     ] = Path("runs/didactic/plan"),
@@ -157,7 +123,7 @@ def plan(
     from planning.pipeline import run_plan, select_rows
     from sim.scenes import EvalScene
 
-    _needs_cvae(cvae_dir, biaser_dir)
+    cvae, biaser = _pair(cvae, biaser, cvae_dir, biaser_dir)
     try:
         selected = select_rows(
             rows, samples or [1, 2, 4, 8, 16, 32, 64], sigma, sweep_scale, row or []
@@ -171,7 +137,7 @@ def plan(
         cem=CEMConfig(resample_predictions=resample_predictions),
     )
     try:
-        run_plan(selected, config, out, cvae_dir, biaser_dir, name, threads=threads)
+        run_plan(selected, config, out, cvae, biaser, name, threads=threads)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
     except ValueError as exc:  # rows that need checkpoints not given
@@ -336,10 +302,10 @@ def bench_planner(
         ),
     ] = None,
     repeats: Annotated[int, typer.Option(help="Timed solves per sample count.", min=1)] = 20,
-    cvae_dir: Annotated[
+    cvae: Annotated[
         Path | None, typer.Option(help="Trained CVAE run folder.", callback=validate.run_dir)
     ] = None,
-    biaser_dir: Annotated[
+    biaser: Annotated[
         Path | None,
         typer.Option(
             help="Trained biaser run folder (RAP is benchmarked).", callback=validate.run_dir
@@ -348,14 +314,16 @@ def bench_planner(
     out: Annotated[
         Path | None, typer.Option(help="JSON file of the timings.", callback=validate.out_file)
     ] = None,
+    cvae_dir: _OldCvaeOpt = None,
+    biaser_dir: _OldBiaserOpt = None,
 ) -> None:
     """Median time of one CEM solve on one thread at 1, 4, 16, 64 samples, ratio to 1."""
     from models.training.checkpoint import CheckpointError
     from planning.pipeline import run_bench
 
-    _needs_cvae(cvae_dir, biaser_dir)
+    cvae, biaser = _pair(cvae, biaser, cvae_dir, biaser_dir)
     try:
-        run_bench(samples or [1, 4, 16, 64], repeats, out, cvae_dir, biaser_dir)
+        run_bench(samples or [1, 4, 16, 64], repeats, out, cvae, biaser)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
 

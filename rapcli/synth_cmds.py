@@ -7,7 +7,6 @@ the commands so that `rap --help` stays fast.
 from __future__ import annotations
 
 import errno
-import re
 from pathlib import Path
 from typing import Annotated
 
@@ -15,7 +14,9 @@ import typer
 
 from preprocess.womd.scenario import SourceFormat  # stdlib + numpy only: cheap at start-up
 from rapcli.apps import app, exit_interrupted
+from rapcli.options import option_of
 from rapcli.validate import out_dir
+from rapio.errors import FieldError
 
 synth_app = typer.Typer(
     help="Synthetic interactive traffic in WOMD format, with known future distributions.",
@@ -24,9 +25,11 @@ synth_app = typer.Typer(
 app.add_typer(synth_app, name="synth")
 
 
-def _fail(exc: Exception) -> None:
-    # Config checks name their field (SynthConfig.scenes); on the command line that is --scenes.
-    text = re.sub(r"SynthConfig\.(\w+)", lambda m: "--" + m.group(1).replace("_", "-"), str(exc))
+def _fail(exc: Exception, options: bool = False) -> None:
+    """One line, exit 2; with ``options`` a refused field is named by its option (--scenes)."""
+    text = str(exc)
+    if options and isinstance(exc, FieldError):  # every SynthConfig field has its option
+        text = f"{option_of(exc)}: {text}"
     if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
         text = f"disk full: {text}; nothing of this run was kept"
     typer.echo(f"error: {text}", err=True)
@@ -70,7 +73,12 @@ def generate_cmd(
 ) -> None:
     """Run `synth.generate.run_generate`."""
     from synth.families import FAMILIES
-    from synth.generate import SynthConfig, run_generate
+    from synth.generate import (
+        ExistingSetError,
+        GenerationFailedError,
+        SynthConfig,
+        run_generate,
+    )
 
     names = [n for item in (families or list(FAMILIES)) for n in item.split(",") if n]
     try:
@@ -89,9 +97,19 @@ def generate_cmd(
     except KeyboardInterrupt:
         exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
                          f"first); what {out} held before is unchanged")
+    except ExistingSetError as exc:
+        found = ", ".join(p.name for p in exc.files[:3]) + (", ..." if len(exc.files) > 3
+                                                            else "")
+        _fail(ValueError(f"--out {exc.folder}: already holds a generated set "
+                         f"({len(exc.files)} files: {found}); give another --out, or "
+                         "--overwrite to replace that set whole"))
     except (ValueError, OSError) as exc:
-        _fail(exc)
+        _fail(exc, options=True)
         return
+    except GenerationFailedError as exc:  # a worker died or raised: not a usage error
+        typer.echo(f"error: {exc}; nothing of this run was kept, what {out} held before is "
+                   "unchanged", err=True)
+        raise typer.Exit(1) from None
     typer.echo(
         f"wrote {summary.scenes} scenes in {len(summary.files)} files to {summary.out_dir} "
         f"({summary.bytes_written / summary.scenes / 1024:.1f} KiB per scene) in "
@@ -142,5 +160,7 @@ def benchmark_cmd(
 
     try:
         run_benchmark(name, out, workers=workers, scale=scale)
-    except (ValueError, OSError) as exc:
+    except FieldError as exc:
+        _fail(exc, options=exc.owner == "run_benchmark")  # --scale; a SynthConfig field is not
+    except (ValueError, OSError) as exc:  # an option of this command
         _fail(exc)

@@ -40,7 +40,7 @@ def _lint(config: Path, cwd: Path, extra_path: Path | None = None) -> subprocess
 def test_import_contracts_hold() -> None:
     run = _lint(REPO / "pyproject.toml", REPO)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "3 kept, 0 broken" in run.stdout
+    assert "4 kept, 0 broken" in run.stdout
 
 
 def test_design_table_packages_are_all_in_the_contract() -> None:
@@ -54,6 +54,12 @@ def test_design_table_packages_are_all_in_the_contract() -> None:
     layers = next(c for c in config["contracts"] if c["id"] == "packages")["layers"]
     in_layers = {name.strip() for layer in layers for name in layer.split("|")}
     assert in_layers == set(config["root_packages"])
+
+
+def test_no_upward_import_is_excused() -> None:
+    # futures.parquet's reader sits below both synth/ and models/: nothing needs an exception
+    config = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["importlinter"]
+    assert all(not c.get("ignored_imports") for c in config["contracts"])
 
 
 def test_an_upward_import_breaks_the_contract(tmp_path: Path) -> None:
