@@ -13,12 +13,10 @@ finished and raises `PreprocessInterrupted`.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import os
 import signal
 import socket
-import threading
 import time
 import traceback
 from collections import Counter
@@ -37,6 +35,7 @@ from preprocess.shards.schema import SCHEMA_VERSION, read_shard_metadata
 from preprocess.shards.verify import file_blake2b
 from preprocess.shards.writer import ShardWriter, shard_is_complete
 from preprocess.womd.scenario import Scenario, SourceFormat
+from preprocess.workers import Terminated, sigterm_raises
 from rapio.atomic import remove_stale_temporaries
 
 PREVIOUS_SUFFIX = ".previous"
@@ -174,10 +173,6 @@ class PreprocessInterrupted(Exception):
     def exit_code(self) -> int:
         """128 + the signal number, as a shell reports a process killed by it (130, 143)."""
         return 128 + int(signal.Signals[self.signal_name])
-
-
-class _Terminated(BaseException):
-    """Raised by the SIGTERM handler so the run stops the way Ctrl-C stops it."""
 
 
 def shard_name_for(input_path: Path) -> str:
@@ -462,7 +457,7 @@ def run_preprocess(
     start = time.perf_counter()
     reports: list[FileReport] = []
     interrupted: str | None = None
-    with _Progress(len(files), show_progress) as progress, _sigterm_raises():
+    with _Progress(len(files), show_progress) as progress, sigterm_raises():
         try:
             if workers == 1 or len(files) <= 1:
                 for path in files:
@@ -474,7 +469,7 @@ def run_preprocess(
                 _run_pool(files, out, config, fmt, overwrite, workers, progress, reports)
         except KeyboardInterrupt:
             interrupted = "SIGINT"
-        except _Terminated:
+        except Terminated:
             interrupted = "SIGTERM"
     if interrupted is not None:  # the workers are stopped: their temporaries can go
         remove_stale_temporaries(out)
@@ -490,26 +485,6 @@ def run_preprocess(
     if interrupted is not None:
         raise PreprocessInterrupted(summary, interrupted)
     return summary
-
-
-@contextlib.contextmanager
-def _sigterm_raises() -> Iterator[None]:
-    """Turn SIGTERM into an exception for the duration of a run (main thread only).
-
-    So `kill PID` stops the workers and cleans up as Ctrl-C does.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: object) -> None:
-        raise _Terminated()
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _run_inline(

@@ -52,6 +52,31 @@ def describe_exit(exitcode: int | None) -> str:
     return f"exited with code {exitcode}"
 
 
+class Terminated(BaseException):
+    """Raised by :func:`sigterm_raises`'s handler, so `kill PID` stops a run as Ctrl-C does."""
+
+
+@contextlib.contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """Turn SIGTERM into :class:`Terminated` for the duration of a run (main thread only).
+
+    Without it SIGTERM ends the process at once: no ``finally`` runs, so a run's workers,
+    temporaries and staging folders would be left behind.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated()
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _die_with_parent(parent_pid: int) -> None:
     """Make this process end when the parent does (see the module docs)."""
     if sys.platform.startswith("linux"):

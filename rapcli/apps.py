@@ -10,6 +10,7 @@ Errors in command-line values are printed by click as one line (`Error: Invalid 
 
 from __future__ import annotations
 
+import signal
 from typing import Annotated, NoReturn
 
 import typer
@@ -86,12 +87,14 @@ EVAL_KEPT = ("an evaluation writes its files only at the end, each whole, so not
              "from this run (what is there is an earlier run's); rerun it to get them")
 
 
-def exit_interrupted(kept: str) -> NoReturn:
-    """After Ctrl-C: one line saying what was kept, then exit 130 (128 + SIGINT), as a shell would.
+def exit_interrupted(kept: str, signal_name: str = "SIGINT") -> NoReturn:
+    """After Ctrl-C or SIGTERM: one line saying what was kept, then exit 130 or 143.
 
-    Typer alone ends a KeyboardInterrupt with a silent exit 130, which leaves a user guessing
-    whether the run's files are usable. Only the main process prints (one line per launch).
+    128 + the signal's number, as a shell would report it. Typer alone ends a
+    KeyboardInterrupt with a silent exit 130, which leaves a user guessing whether the run's
+    files are usable. Only the main process prints (one line per launch).
     """
+    how = "Ctrl-C" if signal_name == "SIGINT" else signal_name
     if is_main_process():
-        typer.secho(f"interrupted (Ctrl-C): {kept}", err=True, fg=typer.colors.YELLOW)
-    raise typer.Exit(code=130)
+        typer.secho(f"interrupted ({how}): {kept}", err=True, fg=typer.colors.YELLOW)
+    raise typer.Exit(code=128 + int(signal.Signals[signal_name]))

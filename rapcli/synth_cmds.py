@@ -72,6 +72,7 @@ def generate_cmd(
              "too); without it such a folder is refused.")] = False,
 ) -> None:
     """Run `synth.generate.run_generate`."""
+    from preprocess.workers import Terminated
     from synth.families import FAMILIES
     from synth.generate import (
         ExistingSetError,
@@ -97,6 +98,9 @@ def generate_cmd(
     except KeyboardInterrupt:
         exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
                          f"first); what {out} held before is unchanged")
+    except Terminated:
+        exit_interrupted(f"nothing of this run was kept (it writes into a staging folder "
+                         f"first); what {out} held before is unchanged", signal_name="SIGTERM")
     except ExistingSetError as exc:
         found = ", ".join(p.name for p in exc.files[:3]) + (", ..." if len(exc.files) > 3
                                                             else "")

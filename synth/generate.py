@@ -250,16 +250,19 @@ def run_generate(
     if existing and not overwrite:
         raise ExistingSetError(out, existing)
     out.mkdir(parents=True, exist_ok=True)
+    from preprocess.workers import sigterm_raises
+
     staging = Path(tempfile.mkdtemp(prefix=".synth-staging-", dir=out))
-    try:
-        summary = _generate_into(config, staging, workers, show_progress)
-        for path in set_files(out):  # the earlier set, config first (the completeness mark)
-            path.unlink()
-        moved = [p for p in sorted(staging.iterdir()) if p.name != CONFIG_NAME]
-        for path in [*moved, staging / CONFIG_NAME]:
-            path.replace(out / path.name)
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+    with sigterm_raises():  # `kill PID` cleans up as Ctrl-C does (preprocess.workers.Terminated)
+        try:
+            summary = _generate_into(config, staging, workers, show_progress)
+            for path in set_files(out):  # the earlier set, config first (the completeness mark)
+                path.unlink()
+            moved = [p for p in sorted(staging.iterdir()) if p.name != CONFIG_NAME]
+            for path in [*moved, staging / CONFIG_NAME]:
+                path.replace(out / path.name)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
     summary.out_dir = out
     summary.files = [out / p.name for p in summary.files]
     return summary

@@ -124,3 +124,12 @@ def test_a_killed_worker_fails_the_run_naming_its_scenes(tmp_path: Path) -> None
     assert "Traceback" not in text
     assert len(text.strip().splitlines()) == 1, text
     _assert_nothing_left(out, workers, before)
+
+
+def test_sigterm_stops_the_workers_and_keeps_the_earlier_set(tmp_path: Path) -> None:
+    rc, text, workers, out, before = _run_and_signal(
+        tmp_path, lambda proc, _: os.kill(proc.pid, signal.SIGTERM))  # `kill PID`
+    assert rc == 143, text  # 128 + SIGTERM, as a shell reports it
+    assert "interrupted (SIGTERM): nothing of this run was kept" in " ".join(text.split())
+    assert "Traceback" not in text
+    _assert_nothing_left(out, workers, before)
