@@ -33,6 +33,14 @@ RECORD = scenario_to_proto_bytes(make_scenario(seed=0))
 BIG = 800  # records: enough to be interrupted mid-file (signals go as soon as both are open)
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C's default action, so the interpreter installs its
+    KeyboardInterrupt handler even when this test runs in a background job (a shell starts
+    those with SIGINT ignored, and an ignored SIGINT stays ignored across exec).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _inputs(folder: Path, sizes: dict[str, int]) -> Path:
     for name, n in sizes.items():
         write_records(folder / f"{name}.tfrecord", [RECORD] * n)
@@ -45,7 +53,7 @@ def _start(inputs: Path, out: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "120"}
     return subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        start_new_session=True,
+        start_new_session=True, preexec_fn=_default_sigint,
     )  # fmt: skip
 
 

@@ -27,6 +27,14 @@ pytestmark = [
 SCENES = 3000  # far more than are generated before the signal goes
 
 
+def _default_sigint() -> None:
+    """In the child before exec: Ctrl-C's default action, so the interpreter installs its
+    KeyboardInterrupt handler even when this test runs in a background job (a shell starts
+    those with SIGINT ignored, and an ignored SIGINT stays ignored across exec).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _rap(*args: str) -> list[str]:
     return [sys.executable, "-m", "rapcli.main", "synth", "generate", *args, "--no-progress"]
 
@@ -72,7 +80,7 @@ def _run_and_signal(tmp_path: Path, send: Callable[[subprocess.Popen[str], list[
         _rap("--out", str(out), "--scenes", str(SCENES), "--files", "2", "--workers", "2",
              "--overwrite"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
-        start_new_session=True,
+        start_new_session=True, preexec_fn=_default_sigint,
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while not (len(_workers(proc.pid)) == 2 and list(out.glob(".synth-staging-*/.*.tmp"))):
