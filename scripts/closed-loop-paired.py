@@ -18,7 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.closed_loop.table import PAIRED_METRICS, paired_difference, read_episodes_csv
+from planning.closed_loop.table import (
+    PAIRED_METRICS,
+    ScenesSourceError,
+    paired_difference,
+    read_episodes_csv,
+)
 
 
 def _mean_ci(vals: list[float]) -> str:
@@ -36,7 +41,10 @@ def main() -> None:
         parser.error("give at least two CSV ROW pairs")
     rows = []
     for csv_path, label in zip(args.pairs[::2], args.pairs[1::2], strict=True):
-        table = read_episodes_csv(Path(csv_path))
+        try:
+            table = read_episodes_csv(Path(csv_path))
+        except ScenesSourceError as exc:  # a missing or foreign file: one line, exit 2
+            parser.error(str(exc))
         if label not in table:
             parser.error(f"{csv_path}: no row {label!r} (rows: {', '.join(table)})")
         rows.append((label, table[label]))
