@@ -21,6 +21,7 @@ import pytest
 
 from preprocess.womd.tfrecord import write_records
 from tests.preprocess.scene_builders import make_scenario, scenario_to_proto_bytes
+from tests.procs import alive, children, default_sigint
 
 # Each test spawns real processes (a few seconds on an idle machine, mostly interpreter and
 # import start-up), hence `slow`.
@@ -31,14 +32,6 @@ pytestmark = [
 
 RECORD = scenario_to_proto_bytes(make_scenario(seed=0))
 BIG = 800  # records: enough to be interrupted mid-file (signals go as soon as both are open)
-
-
-def _default_sigint() -> None:
-    """In the child before exec: Ctrl-C's default action, so the interpreter installs its
-    KeyboardInterrupt handler even when this test runs in a background job (a shell starts
-    those with SIGINT ignored, and an ignored SIGINT stays ignored across exec).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _inputs(folder: Path, sizes: dict[str, int]) -> Path:
@@ -53,28 +46,8 @@ def _start(inputs: Path, out: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "COLUMNS": "120"}
     return subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-        start_new_session=True, preexec_fn=_default_sigint,
+        start_new_session=True, preexec_fn=default_sigint,
     )  # fmt: skip
-
-
-def _children(pid: int) -> list[int]:
-    kids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
 
 
 def _wait_for(condition: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
@@ -101,9 +74,9 @@ def _running_big_files(out: Path) -> bool:
 
 def _assert_no_process_left(pids: list[int]) -> None:
     deadline = time.monotonic() + 5
-    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+    while any(alive(p) for p in pids) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [p for p in pids if _alive(p)], "worker processes outlived the run"
+    assert not [p for p in pids if alive(p)], "worker processes outlived the run"
 
 
 def _interrupt(tmp_path: Path, send: Callable[[subprocess.Popen[str]], None]):  # type: ignore[no-untyped-def]
@@ -111,7 +84,7 @@ def _interrupt(tmp_path: Path, send: Callable[[subprocess.Popen[str]], None]):  
     out = tmp_path / "out"
     proc = _start(inputs, out)
     _wait_for(lambda: _running_big_files(out), proc, "two files were being written")
-    workers = _children(proc.pid)
+    workers = children(proc.pid)
     assert len(workers) >= 2, workers
     start = time.monotonic()
     send(proc)

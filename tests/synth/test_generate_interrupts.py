@@ -19,20 +19,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.procs import alive, children, default_sigint
+
 pytestmark = [
     pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uses /proc"),
     pytest.mark.slow,  # real processes: interpreter and import start-up, a few seconds each
 ]
 
 SCENES = 3000  # far more than are generated before the signal goes
-
-
-def _default_sigint() -> None:
-    """In the child before exec: Ctrl-C's default action, so the interpreter installs its
-    KeyboardInterrupt handler even when this test runs in a background job (a shell starts
-    those with SIGINT ignored, and an ignored SIGINT stays ignored across exec).
-    """
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _rap(*args: str) -> list[str]:
@@ -45,24 +39,7 @@ def _env() -> dict[str, str]:
 
 def _workers(pid: int) -> list[int]:
     """Pool workers of ``pid``: its spawned children (not multiprocessing's resource tracker)."""
-    kids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-            cmdline = (stat.parent / "cmdline").read_bytes()
-        except OSError:
-            continue
-        if ppid == pid and b"spawn_main" in cmdline:
-            kids.append(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+    return children(pid, b"spawn_main")
 
 
 def _snapshot(out: Path) -> dict[str, bytes]:
@@ -80,7 +57,7 @@ def _run_and_signal(tmp_path: Path, send: Callable[[subprocess.Popen[str], list[
         _rap("--out", str(out), "--scenes", str(SCENES), "--files", "2", "--workers", "2",
              "--overwrite"),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
-        start_new_session=True, preexec_fn=_default_sigint,
+        start_new_session=True, preexec_fn=default_sigint,
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while not (len(_workers(proc.pid)) == 2 and list(out.glob(".synth-staging-*/.*.tmp"))):
@@ -99,9 +76,9 @@ def _run_and_signal(tmp_path: Path, send: Callable[[subprocess.Popen[str], list[
 
 def _assert_nothing_left(out: Path, workers: list[int], before: dict[str, bytes]) -> None:
     deadline = time.monotonic() + 5
-    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert not [p for p in workers if _alive(p)], "worker processes outlived the run"
+    assert not [p for p in workers if alive(p)], "worker processes outlived the run"
     assert list(out.glob(".synth-staging-*")) == []  # no half-written set
     assert list(out.glob(".*.tmp")) == []
     assert _snapshot(out) == before  # the earlier set, untouched
