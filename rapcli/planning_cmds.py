@@ -14,9 +14,13 @@ import typer
 
 from planning.modes import RowSet  # torch-free module: cheap at start-up
 from rapcli import validate
-from rapcli.apps import app, bench_app, plot_app
+from rapcli.apps import app, bench_app, exit_interrupted, plot_app
 
 _SCENES = validate.enum_values("sim.scenes:EvalScene")
+
+
+PLAN_KEPT = ("the tables are written only once every row has run, each file whole, so "
+             "what OUT holds is an earlier run's; rerun to get this one's")
 
 
 def _parse_row(text: str) -> Any:
@@ -138,6 +142,8 @@ def plan(
     )
     try:
         run_plan(selected, config, out, cvae, biaser, name, threads=threads)
+    except KeyboardInterrupt:
+        exit_interrupted(PLAN_KEPT)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
     except ValueError as exc:  # rows that need checkpoints not given
@@ -287,6 +293,8 @@ def plan_closed_loop(
             out, name, cvae, biaser, futures, threads, figure,
         )  # fmt: skip
         run_closed_loop(run, progress=progress)
+    except KeyboardInterrupt:
+        exit_interrupted(PLAN_KEPT)
     except CheckpointError as exc:
         raise _library_error(None, exc) from None
     except ValueError as exc:  # unknown family, missing futures, rows without a forecaster

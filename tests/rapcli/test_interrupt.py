@@ -77,3 +77,32 @@ def test_womd_eval(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
                                  "--sigma", "0.95"])
     assert result.exit_code == 130
     assert "evaluation writes its files only at the end" in result.output
+
+
+def _interrupt(*args: Any, **kwargs: Any) -> Any:
+    raise KeyboardInterrupt
+
+
+def test_plan_keeps_the_earlier_tables(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import planning.pipeline
+
+    monkeypatch.setattr(planning.pipeline, "run_plan", _interrupt)
+    out = tmp_path / "plan"
+    out.mkdir()
+    (out / "table1.csv").write_text("earlier")
+    result = runner.invoke(app, ["plan", "--rows", "table1", "--out", str(out)])
+    assert result.exit_code == 130, result.output
+    assert "interrupted (Ctrl-C): the tables are written only once every row has run" in (
+        " ".join(result.output.split()))
+    assert (out / "table1.csv").read_text() == "earlier"
+
+
+def test_plan_closed_loop(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import planning.closed_loop.run
+
+    monkeypatch.setattr(planning.closed_loop.run, "run_closed_loop", _interrupt)
+    result = runner.invoke(app, ["plan-closed-loop", "--episodes", "1", "--rows", "none",
+                                 "--row", "route,1,reference,-,nominal",
+                                 "--out", str(tmp_path / "cl")])
+    assert result.exit_code == 130, result.output
+    assert "what OUT holds is an earlier run's" in " ".join(result.output.split())
