@@ -12,13 +12,17 @@ A run writes its whole set into a hidden staging folder inside the output direct
 it in only once every file is complete, `synth_config.json` last: an interrupted or failed
 run leaves nothing of itself, and a folder holding an earlier set is refused, or, with
 `overwrite`, has that set's files removed (those the new set does not have too) before the
-new one moves in. Files of the folder that belong to no set are left alone.
+new one moves in. Files of the folder that belong to no set are left alone. The staging
+folder's name carries the process ID of its run (`.synth-staging-PID-*`); a run killed with
+-9 cannot remove its own, so the next run into the folder removes every staging folder whose
+process has gone, and leaves those of a run still going.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 import shutil
 import tempfile
 import time
@@ -252,7 +256,8 @@ def run_generate(
     out.mkdir(parents=True, exist_ok=True)
     from preprocess.workers import sigterm_raises
 
-    staging = Path(tempfile.mkdtemp(prefix=".synth-staging-", dir=out))
+    remove_stale_staging(out)
+    staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=out))
     with sigterm_raises():  # `kill PID` cleans up as Ctrl-C does (preprocess.workers.Terminated)
         try:
             summary = _generate_into(config, staging, workers, show_progress)
@@ -266,6 +271,40 @@ def run_generate(
     summary.out_dir = out
     summary.files = [out / p.name for p in summary.files]
     return summary
+
+
+STAGING_PREFIX: Final[str] = ".synth-staging-"
+"""Start of a run's hidden staging folder name, followed by its process ID and a dash."""
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether a process `pid` exists on this machine (one of another user counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_staging(out_dir: Path) -> list[Path]:
+    """Remove the staging folders in `out_dir` left by runs that no longer exist.
+
+    A staging folder is stale when the process ID in its name is not a live process; one
+    whose name carries no process ID (made before the ID was part of it) is stale too. The
+    folders of live runs are kept. Returns the folders removed.
+    """
+    removed = []
+    for folder in sorted(out_dir.glob(f"{STAGING_PREFIX}*")):
+        if not folder.is_dir():
+            continue
+        pid_text = folder.name[len(STAGING_PREFIX):].split("-", 1)[0]
+        if pid_text.isdigit() and int(pid_text) > 0 and _process_alive(int(pid_text)):
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
 
 
 def _generate_into(config: SynthConfig, out: Path, workers: int,

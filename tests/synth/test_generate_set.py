@@ -104,3 +104,32 @@ def test_out_a_regular_file_is_one_line(tmp_path: Path) -> None:
     result = runner.invoke(app, ["synth", "generate", "--out", str(afile), "--scenes", "2"])
     assert result.exit_code == 2 and "'--out'" in result.output, result.output
     assert afile.read_text() == "keep"
+
+
+def test_a_killed_runs_staging_is_removed_by_the_next_run(earlier: Path) -> None:
+    """kill -9 leaves a staging folder; the next run removes it unless its process lives."""
+    import os
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)
+    dead_pid = int(gone.stdout)
+    stale = earlier / f"{generate.STAGING_PREFIX}{dead_pid}-abc"
+    older = earlier / f"{generate.STAGING_PREFIX}q1w2e3"  # a name from before the PID
+    live = earlier / f"{generate.STAGING_PREFIX}{os.getpid()}-def"
+    for folder in (stale, older, live):
+        folder.mkdir()
+        (folder / "synth.tfrecord-00000-of-00001").write_bytes(b"half")
+    run_generate(SynthConfig(scenes=2, seed=2), earlier, show_progress=False, overwrite=True)
+    assert not stale.exists() and not older.exists()
+    assert (live / "synth.tfrecord-00000-of-00001").read_bytes() == b"half"
+    assert len(read_labels(earlier)) == 2
+
+
+def test_a_refused_run_removes_nothing(earlier: Path) -> None:
+    stale = earlier / f"{generate.STAGING_PREFIX}q1w2e3"
+    stale.mkdir()
+    with pytest.raises(generate.ExistingSetError):
+        run_generate(SynthConfig(scenes=2), earlier, show_progress=False)
+    assert stale.is_dir()
