@@ -598,6 +598,7 @@ def to_scenario(
     track_ids: np.ndarray,
     order: np.ndarray,
     micros: np.ndarray,
+    map_features: MapFeatures | None = None,
 ) -> Scenario:
     """Write the recorded rollout as a WOMD `Scenario` (world coordinates).
 
@@ -609,6 +610,8 @@ def to_scenario(
         track_ids: (A,) track ID of each plan agent.
         order: (A,) plan agent index of each written track (a permutation).
         micros: (T,) timestamps, microseconds.
+        map_features: `scenario_map(plan.layout, place)` computed before (a scene written
+            at many steps has one map), or None to compute it.
     """
     xy, heading, vel = track_states(plan, roll, place)
     n = len(plan.agents)
@@ -647,7 +650,7 @@ def to_scenario(
         ),
         tracks_to_predict=np.array([where[i] for i in to_predict], dtype=np.int64),
         tracks=tracks,
-        map=_map(plan.layout, place),
+        map=scenario_map(plan.layout, place) if map_features is None else map_features,
         traffic_lights=_lights(plan.layout, place),
         source=SourceFormat.SCENARIO,
         extras={"difficulty": np.ones(len(to_predict), dtype=np.int64)},
@@ -659,7 +662,8 @@ def feature_ids(layout: Layout) -> np.ndarray:
     return 100 + np.arange(len(layout.features), dtype=np.int64)
 
 
-def _map(layout: Layout, place: Placement) -> MapFeatures:
+def scenario_map(layout: Layout, place: Placement) -> MapFeatures:
+    """Place the layout's map features in the world (the record's map)."""
     pts = [p for _, p in layout.features]
     counts = [p.shape[0] for p in pts]
     world = place.to_world(np.concatenate(pts, axis=0))

@@ -94,11 +94,12 @@ class LearnedForecasts:
             The batch (None if no scene gave a sample) and the scenes it holds, in order.
         """
         t = view.world.t
+        maps = [sc.scene_map(self.preprocess) for sc in view.scenes]
         scs = [
-            window_scenario(sc, view.world.scene_rollout(k, 0, t + 1), t)
-            for k, sc in enumerate(view.scenes)
+            window_scenario(sc, view.world.scene_rollout(k, 0, t + 1), t, map_features=m.features)
+            for k, (sc, m) in enumerate(zip(view.scenes, maps, strict=True))
         ]
-        batch, kept = scenario_samples(scs, self.preprocess)
+        batch, kept = scenario_samples(scs, self.preprocess, [m.geometry for m in maps])
         if batch is None:
             return None, kept
         steps = view.plan_xy_m.shape[1]

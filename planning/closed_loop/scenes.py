@@ -17,20 +17,30 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from preprocess.build.polylines import MapChunks, map_chunk_geometry
 from preprocess.build.samples import SampleArrays, build_samples
 from preprocess.config import PreprocessConfig
 from preprocess.data.loader import SampleBatch, batch_from_table
 from preprocess.shards.schema import arrow_schema, to_record_batch
-from preprocess.womd.scenario import ObjectType, Scenario, SourceFormat, Tracks
+from preprocess.womd.scenario import MapFeatures, ObjectType, Scenario, SourceFormat, Tracks
 from synth.build import GeneratedScene, generate_scenes
 from synth.families import FAMILIES
 from synth.motion import DT_S
 from synth.rules import logistic
-from synth.scene import CURRENT, STEPS, Layout, Placement, Rollout, ScenePlan, SceneStreams
+from synth.scene import (
+    CURRENT,
+    STEPS,
+    Layout,
+    Placement,
+    Rollout,
+    ScenePlan,
+    SceneStreams,
+    scenario_map,
+)
 
 PAST: int = CURRENT + 1
 """Steps of history in a sample (the current one included)."""
@@ -50,6 +60,21 @@ def check_families(families: Sequence[str]) -> tuple[str, ...]:
     if not families:
         raise UnknownFamilyError("no family given")
     return tuple(families)
+
+
+@dataclass(frozen=True)
+class SceneMap:
+    """A scene's map as the record holds it, and its chunks (no signal states).
+
+    Attributes:
+        key: (chunk points, chunk spacing) the chunks were cut with.
+        features: the world map features (`synth.scene.scenario_map`).
+        geometry: `preprocess.build.polylines.map_chunk_geometry` of them.
+    """
+
+    key: tuple[int, float]
+    features: MapFeatures
+    geometry: MapChunks
 
 
 @dataclass
@@ -73,6 +98,22 @@ class EpisodeScene:
     generated: GeneratedScene | None = None
     order: np.ndarray | None = None
     micros: np.ndarray | None = None
+    maps: dict[tuple[int, float], SceneMap] = field(default_factory=dict)
+
+    def scene_map(self, config: PreprocessConfig) -> SceneMap:
+        """Return the record's map and its chunks, built on first use and kept (one per scene).
+
+        Every replanning step writes the same map; only the signal states of the window
+        change, and the sample builder recomputes those (`build_samples(map_geometry=...)`).
+        A copy made by `dataclasses.replace` (a fresh plan for another row) shares the
+        cache: the map is the scene's, whatever its plan's draws.
+        """
+        key = (config.chunk_points, config.chunk_spacing_m)
+        if key not in self.maps:
+            features = scenario_map(self.plan.layout, self.placement)
+            geometry = map_chunk_geometry(features, config.chunk_points, config.chunk_spacing_m)
+            self.maps[key] = SceneMap(key, features, geometry)
+        return self.maps[key]
 
     @property
     def record(self) -> GeneratedScene:
@@ -145,7 +186,11 @@ def _shifted_plan(plan: ScenePlan, offset: int) -> ScenePlan:
 
 
 def window_scenario(
-    scene: EpisodeScene, history: Rollout, t: int, next_known: bool = False
+    scene: EpisodeScene,
+    history: Rollout,
+    t: int,
+    next_known: bool = False,
+    map_features: MapFeatures | None = None,
 ) -> Scenario:
     """Write the scene so far at step t as a WOMD Scenario whose current step is t.
 
@@ -159,6 +204,7 @@ def window_scenario(
         history: its agents' s, d, v (B = 1, A, >= t + 1 steps), absolute step index.
         t: the step the planner is at (>= CURRENT).
         next_known: take step t + 1 from the history.
+        map_features: the scene's map (`EpisodeScene.scene_map`), None to write it again.
 
     Returns:
         Steps t - 10 .. t as the past; the future steps invalid.
@@ -185,7 +231,7 @@ def window_scenario(
     assert scene.order is not None and scene.micros is not None
     sc = to_scenario(
         shifted, roll, scene.placement, scene.scenario_id, scene.record.track_ids,
-        scene.order, scene.micros,
+        scene.order, scene.micros, map_features,
     )  # fmt: skip
     tr = sc.tracks
     valid = tr.valid.copy()
@@ -234,15 +280,19 @@ def _as_shard_batch(parts: list[SampleArrays], config: PreprocessConfig) -> Samp
 
 
 def scenario_samples(
-    scenarios: Sequence[Scenario], config: PreprocessConfig
+    scenarios: Sequence[Scenario],
+    config: PreprocessConfig,
+    geometries: Sequence[MapChunks | None] | None = None,
 ) -> tuple[SampleBatch | None, list[int]]:
     """`scenario_batch` of the scenarios that give their pair's sample, and which those are.
 
     A pair whose agent has left the sensor range (invalid at the current step) gives none.
+    `geometries`: each scenario's map chunks built before (`SceneMap.geometry`), or None.
     """
     kept, parts = [], []
     for k, sc in enumerate(scenarios):
-        samples, _ = build_samples(sc, config)
+        geometry = None if geometries is None else geometries[k]
+        samples, _ = build_samples(sc, config, geometry)
         if samples.num_samples == 1:
             kept.append(k)
             parts.append(samples)

@@ -105,6 +105,17 @@ class MapChunks:
         x = np.where(self.valid, self.points_xy_m[..., 0], np.inf)
         return np.ascontiguousarray(x.T), np.ascontiguousarray(self.points_xy_m[..., 1].T)
 
+    def with_signals(self, tl_states: np.ndarray) -> MapChunks:
+        """Return the same chunks (arrays shared, not copied) with other signal states (C, S).
+
+        The point-major coordinates (`xy_by_point`) go along when already computed: chunks of
+        one map serve every window of a scene's signal states.
+        """
+        out = MapChunks(self.points_xy_m, self.valid, self.types, self.feature_ids, tl_states)
+        if "xy_by_point" in self.__dict__:
+            out.__dict__["xy_by_point"] = self.__dict__["xy_by_point"]
+        return out
+
 
 def resample_polylines(
     points_xy_m: np.ndarray,
@@ -270,6 +281,7 @@ def build_map_chunks(
     past_steps: np.ndarray,
     chunk_points: int,
     spacing_m: float,
+    geometry: MapChunks | None = None,
 ) -> MapChunks:
     """All chunks of a scenario map (world coordinates), with traffic-light states.
 
@@ -279,9 +291,27 @@ def build_map_chunks(
         past_steps: (S_past,) the past steps whose signal states are attached.
         chunk_points: K.
         spacing_m: resampling step, metres.
+        geometry: the chunks of this same map, built before (`map_chunk_geometry` with the
+            same K and spacing): only the signal states are computed then. A caller that
+            writes one map with many signal windows (a closed loop's replanning steps)
+            resamples it once.
 
     Returns:
         The scenario's `MapChunks`.
+    """
+    if geometry is None:
+        geometry = map_chunk_geometry(map_features, chunk_points, spacing_m)
+    tl = chunk_traffic_lights(geometry.types, geometry.feature_ids, lights, past_steps)
+    return geometry.with_signals(tl)
+
+
+def map_chunk_geometry(
+    map_features: MapFeatures, chunk_points: int, spacing_m: float
+) -> MapChunks:
+    """Cut a map into chunks, without signal states (an empty (C, 0) `tl_states`).
+
+    Raises:
+        MapTooLongError: see `resample_polylines`.
     """
     types = np.asarray(map_features.types, dtype=np.int64)
     closed = _has_type(types, _POLYGON_TABLE)
@@ -291,8 +321,7 @@ def build_map_chunks(
     pts, valid, feat = chunk_polylines(res_pts, res_off, chunk_points)
     chunk_types = types[feat].astype(np.int8)
     chunk_ids = np.asarray(map_features.ids, dtype=np.int64)[feat]
-    tl = chunk_traffic_lights(chunk_types, chunk_ids, lights, past_steps)
-    return MapChunks(pts, valid, chunk_types, chunk_ids, tl)
+    return MapChunks(pts, valid, chunk_types, chunk_ids, np.zeros((feat.shape[0], 0), np.int8))
 
 
 def nearest_chunks(

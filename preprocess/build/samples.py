@@ -144,12 +144,17 @@ def check_scenario(scenario: Scenario) -> None:
         )
 
 
-def build_samples(scenario: Scenario, config: PreprocessConfig) -> tuple[SampleArrays, list[Skip]]:
+def build_samples(
+    scenario: Scenario, config: PreprocessConfig, map_geometry: MapChunks | None = None
+) -> tuple[SampleArrays, list[Skip]]:
     """All samples of one scenario, and the skipped candidates with their reasons.
 
     Args:
         scenario: the decoded scenario, world coordinates.
         config: preprocessing settings.
+        map_geometry: the chunks of this scenario's map built before
+            (`polylines.map_chunk_geometry` with the config's chunk points and spacing), or
+            None to build them: the same samples either way.
 
     Returns:
         (samples, possibly N = 0; skips).
@@ -170,6 +175,7 @@ def build_samples(scenario: Scenario, config: PreprocessConfig) -> tuple[SampleA
             past_steps,
             config.chunk_points,
             config.chunk_spacing_m,
+            map_geometry,
         )
     except MapTooLongError as exc:
         feature_id = int(scenario.map.ids[exc.feature])

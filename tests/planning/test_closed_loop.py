@@ -18,6 +18,7 @@ from planning.closed_loop.scenes import (
     EpisodeScene,
     load_episode_scenes,
     scenario_batch,
+    scenario_samples,
     shifted_probability,
     window_scenario,
 )
@@ -209,6 +210,15 @@ def test_the_sample_built_in_the_loop_is_rap_preprocess_of_the_scene(tmp_path: P
                               PreprocessConfig())  # fmt: skip
         for name, value in _fields(same, 0).items():
             np.testing.assert_array_equal(value, want[name], err_msg=name)
+        # the same through the scene's map built once (what the loop feeds the forecaster)
+        m = sc.scene_map(PreprocessConfig())
+        cached, kept = scenario_samples(
+            [window_scenario(sc, rec, CURRENT, next_known=True, map_features=m.features)],
+            PreprocessConfig(), [m.geometry],
+        )  # fmt: skip
+        assert cached is not None and kept == [0]
+        for name, value in _fields(cached, 0).items():
+            np.testing.assert_array_equal(value, want[name], err_msg=name)
         # in the loop (the next step unknown): the past positions are the record's
         live = scenario_batch([window_scenario(sc, world.scene_rollout(k, 0, CURRENT + 1),
                                                CURRENT)], PreprocessConfig())  # fmt: skip
@@ -220,6 +230,26 @@ def test_the_sample_built_in_the_loop_is_rap_preprocess_of_the_scene(tmp_path: P
         w_want = _world(stored, row)
         mask = want["past_valid"]
         np.testing.assert_allclose(w_live[mask], w_want[mask], atol=2e-3)
+
+
+def test_the_scene_map_built_once_gives_every_steps_sample_unchanged() -> None:
+    cfg = PreprocessConfig()
+    scenes = load_episode_scenes(0, range(5), list(FAMILIES))
+    for sc in scenes:
+        rec = sc.record.rollouts.recorded
+        m = sc.scene_map(cfg)
+        assert sc.scene_map(cfg) is m  # built once
+        for t in (CURRENT, CURRENT + 25, CURRENT + 60):
+            plain, kept = scenario_samples([window_scenario(sc, rec, t)], cfg)
+            cached, kept2 = scenario_samples(
+                [window_scenario(sc, rec, t, map_features=m.features)], cfg, [m.geometry]
+            )
+            assert kept == kept2
+            if plain is None:
+                continue
+            assert cached is not None
+            for name, value in _fields(plain, 0).items():
+                np.testing.assert_array_equal(_fields(cached, 0)[name], value, err_msg=name)
 
 
 def test_episodes_are_deterministic() -> None:
