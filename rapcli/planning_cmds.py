@@ -263,6 +263,9 @@ def plan_closed_loop(
     threads: Annotated[int, typer.Option(help="Torch CPU threads.", min=1)] = 1,
     figure: Annotated[bool, typer.Option(help="Write the episode figure.")] = True,
     progress: Annotated[bool, typer.Option(help="Show the progress bar.")] = True,
+    workers: Annotated[
+        int, typer.Option(help="Processes running the batches (same numbers for any).", min=1)
+    ] = 1,
 ) -> None:
     """Closed-loop planning on synth scenes: Table 1's rows with reacting humans, 95% CIs."""
     from models.training.checkpoint import CheckpointError
@@ -290,7 +293,7 @@ def plan_closed_loop(
             selected, chosen,
             ClosedLoopConfig(replan_every_steps=replan_every, regap=regap, batch_scenes=batch,
                              seed=plan_seed),
-            out, name, cvae, biaser, futures, threads, figure,
+            out, name, cvae, biaser, futures, threads, figure, workers,
         )  # fmt: skip
         run_closed_loop(run, progress=progress)
     except KeyboardInterrupt:

@@ -12,6 +12,7 @@ import torch
 
 from planning.closed_loop.episode import ClosedLoopConfig, LoopPredictor, LoopRow
 from planning.closed_loop.forecast import MissingFuturesError, OracleForecasts
+from planning.closed_loop.pool import SourceSpec
 from planning.closed_loop.table import (
     EpisodeSet,
     learned_factory,
@@ -33,8 +34,9 @@ class ClosedLoopRun:
         name: file stem.
         cvae_dir, biaser_dir: the trained pair (None: only oracle and route rows).
         futures_path: futures.parquet for the oracle rows (default: the episodes').
-        threads: torch CPU threads.
+        threads: torch CPU threads (of each worker).
         figure: write the episode figure.
+        workers: processes running the (row, batch) jobs; the numbers do not depend on it.
     """
 
     rows: Sequence[LoopRow]
@@ -47,6 +49,7 @@ class ClosedLoopRun:
     futures_path: Path | None = None
     threads: int = 1
     figure: bool = True
+    workers: int = 1
 
 
 def _oracle(run: ClosedLoopRun) -> OracleForecasts | None:
@@ -92,6 +95,7 @@ def run_closed_loop(run: ClosedLoopRun, progress: bool = True) -> list[dict[str,
         raise ValueError("no rows to run")
     torch.set_num_threads(run.threads)
     oracle = _oracle(run)
+    futures = None if oracle is None else (run.futures_path or run.episodes.futures_path)
     learned = learned_factory(run.cvae_dir, run.biaser_dir)
     fig_row = _figure_row(run.rows)
     console = Console(stderr=True)
@@ -110,6 +114,8 @@ def run_closed_loop(run: ClosedLoopRun, progress: bool = True) -> list[dict[str,
             oracle,
             on_episodes=lambda n: bar.advance(task, n),
             figure_row=fig_row if run.figure else None,
+            workers=run.workers,
+            spec=SourceSpec(run.cvae_dir, run.biaser_dir, futures, run.threads),
         )
     wall = time.perf_counter() - start
     config = {
@@ -120,6 +126,7 @@ def run_closed_loop(run: ClosedLoopRun, progress: bool = True) -> list[dict[str,
         "biaser": checkpoint_fingerprint(run.biaser_dir),
         "futures": None if oracle is None else str(run.futures_path or run.episodes.futures_path),
         "threads": run.threads,
+        "workers": run.workers,
         "wall_s": round(wall, 1),
     }
     paths = write_tables(run.out_dir, run.name, summaries, config)

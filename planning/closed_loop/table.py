@@ -19,7 +19,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -45,6 +45,9 @@ from planning.closed_loop.scenes import (
     load_episode_scenes,
 )
 from rapio.atomic import atomic_write_text
+
+if TYPE_CHECKING:
+    from planning.closed_loop.pool import SourceSpec
 
 TABLE_SIGMA: Final[float] = 0.95
 """Risk level of the default rows (the paper's Table 1)."""
@@ -362,43 +365,78 @@ def run_rows(
     oracle: OracleForecasts | None,
     on_episodes: Callable[[int], None] | None = None,
     figure_row: LoopRow | None = None,
+    workers: int = 1,
+    spec: SourceSpec | None = None,
 ) -> tuple[list[dict[str, Any]], list[EpisodeResult]]:
     """Run every row on the same episodes.
+
+    With `workers` > 1 the (row, batch) jobs run in that many processes, which load the
+    forecasts from `spec` (`planning.closed_loop.pool`); each batch has the seed of its
+    index either way, so the numbers are the same whatever the worker count.
 
     Returns:
         Row summaries, and the first batch of `figure_row` with its replanning steps kept.
         A row that plans exactly as an earlier one (`same_planner_key`) reuses its episodes
         and says so (`same_as`).
     """
+    if workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers}")
     base = load_episode_scenes(episodes.seed, list(episodes.indices), list(episodes.families))
     if oracle is not None and any(r.predictor is LoopPredictor.ORACLE for r in rows):
         oracle.check(base)
     sources = [_source(r, learned, oracle) for r in rows]  # every row checked before running
+    bs = config.batch_scenes
+    starts = list(range(0, len(base), bs))
+    firsts: dict[tuple[Any, ...], int] = {}
+    for i, row in enumerate(rows):
+        firsts.setdefault(same_planner_key(row), i)
+    distinct = sorted(set(firsts.values()))
+    results: dict[int, list[list[EpisodeResult]]] = {i: [[] for _ in starts] for i in distinct}
+
+    def keep(i: int, b: int) -> bool:
+        return figure_row is not None and rows[i] == figure_row and b == 0
+
+    if workers > 1:
+        from planning.closed_loop.pool import BatchJob, run_jobs
+
+        if spec is None:
+            raise ValueError("workers > 1 need the forecasts' paths (a SourceSpec)")
+        jobs = [
+            BatchJob(rows[i], episodes.seed, tuple(episodes.indices[lo : lo + bs]),
+                     tuple(episodes.families), b, keep(i, b))
+            for i in distinct for b, lo in enumerate(starts)
+        ]  # fmt: skip
+        where = [(i, b) for i in distinct for b in range(len(starts))]
+
+        def done(key: int, out: list[EpisodeResult]) -> None:
+            i, b = where[key]
+            lo = starts[b]
+            results[i][b] = [replace(r, scene=base[lo + j]) for j, r in enumerate(out)]
+            if on_episodes is not None:
+                on_episodes(len(out))
+
+        run_jobs(jobs, config, spec, workers, done)
+    else:
+        for i in distinct:
+            for b, lo in enumerate(starts):
+                batch = [fresh_scene(s, episodes.seed) for s in base[lo : lo + bs]]
+                seed = config.seed * 1_000_003 + b
+                results[i][b] = run_batch(batch, rows[i], sources[i], config, seed, keep(i, b))
+                if on_episodes is not None:
+                    on_episodes(len(batch))
     summaries = []
     kept: list[EpisodeResult] = []
-    bs = config.batch_scenes
-    done: dict[tuple[Any, ...], tuple[LoopRow, list[EpisodeResult]]] = {}
-    for row, source in zip(rows, sources, strict=True):
-        key = same_planner_key(row)
-        if key in done:  # the same planner on the same episodes and seeds: the same numbers
-            first, results = done[key]
-            summaries.append({**summarise_row(row, results), "same_as": first.label()})
+    for i, row in enumerate(rows):
+        first = firsts[same_planner_key(row)]
+        flat = [r for part in results[first] for r in part]
+        if figure_row is not None and row == figure_row and first == i:
+            kept = results[i][0]
+        if first != i:  # the same planner on the same episodes and seeds: the same numbers
+            summaries.append({**summarise_row(row, flat), "same_as": rows[first].label()})
             if on_episodes is not None:
                 on_episodes(len(base))
             continue
-        results = []
-        for b, lo in enumerate(range(0, len(base), bs)):
-            batch = [fresh_scene(s, episodes.seed) for s in base[lo : lo + bs]]
-            keep = figure_row is not None and row == figure_row and b == 0
-            seed = config.seed * 1_000_003 + b
-            out = run_batch(batch, row, source, config, seed, keep_steps=keep)
-            if keep:
-                kept = out
-            results += out
-            if on_episodes is not None:
-                on_episodes(len(batch))
-        summaries.append(summarise_row(row, results))
-        done[key] = (row, results)
+        summaries.append(summarise_row(row, flat))
     return summaries, kept
 
 
