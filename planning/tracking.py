@@ -61,8 +61,13 @@ def tracking_cost_along(
     weight_lateral: float,
 ) -> Tensor:
     """`tracking_cost` given the reference's directions (`reference_directions`)."""
+    # Per component, each product and sum as (error * direction).sum(-1) rounds them: a sum
+    # over a last axis of two runs as one strided reduction per element, here the slowest
+    # part of the planners' tracking term.
     error = positions_m - reference_m
-    longitudinal = (error * direction).sum(dim=-1)
-    lateral = error[..., 1] * direction[..., 0] - error[..., 0] * direction[..., 1]
+    ex, ey = error[..., 0], error[..., 1]
+    dx, dy = direction[..., 0], direction[..., 1]
+    longitudinal = ex * dx + ey * dy
+    lateral = ey * dx - ex * dy
     per_step = weight_longitudinal * longitudinal**2 + weight_lateral * lateral**2
     return per_step.mean(dim=-1)

@@ -141,6 +141,17 @@ class PathTables:
             torch.from_numpy(unit).float(),
         )
 
+    def gather(self, flat: Tensor) -> Tensor:
+        """(E, 6) cells at flat indices into (S * G): `cells.reshape(-1, 6)[flat]`.
+
+        Each cell's six float32 are moved as one 24-byte item by numpy's take, about twice
+        as fast here as torch's row-wise index_select (the same values: a copy).
+        """
+        rows = self.cells.reshape(-1, 6).numpy()
+        items = rows.view(np.dtype((np.void, rows.itemsize * 6))).reshape(-1)
+        picked = items.take(flat.numpy())
+        return torch.from_numpy(picked.view(np.float32).reshape(-1, 6))
+
     def evaluate(self, s_m: Tensor, v_mps: Tensor) -> tuple[Tensor, Tensor]:
         """Positions and velocities (S, ..., T, 2) at arc lengths / speeds (S, ..., T).
 
@@ -154,7 +165,7 @@ class PathTables:
         i0 = rel.floor()
         frac = (rel - i0).reshape(-1, 1)
         flat = i0.long().add_(g * torch.arange(s).unsqueeze(-1)).reshape(-1)
-        cell = self.cells.reshape(-1, 6).index_select(0, flat)
+        cell = self.gather(flat)
         pos = torch.addcmul(cell[:, 0:2], frac, cell[:, 2:4]).reshape(*s_m.shape, 2)
         vel = (cell[:, 4:6] * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
         return pos, vel
