@@ -119,6 +119,10 @@ class WomdModelConfig:
             categorical over ``components`` with a diagonal Gaussian of ``latent_dim`` per
             component; `models.latent.mixture`, docs/design.md "The latent").
         components: K, the number of mixture components (1 for the Gaussian).
+        decoder_hidden: hidden size of the decoder MLP; None = ``mlp_hidden``. The decoder
+            turns [scene encoding, z] into all 80 x 2 outputs, so its width bounds how much
+            of a scene's future it can express.
+        decoder_layers: hidden layers of the decoder MLP; None = ``mlp_layers``.
     """
 
     width: int = 128
@@ -139,6 +143,8 @@ class WomdModelConfig:
     max_logvar: float = 5.0
     latent: str = "gaussian"
     components: int = 1
+    decoder_hidden: int | None = None
+    decoder_layers: int | None = None
 
     def __post_init__(self) -> None:
         from models.latent.mixture import check_components
@@ -147,7 +153,7 @@ class WomdModelConfig:
         for name in ("width", "mlp_hidden", "mlp_layers", "cg_blocks", "latent_dim",
                      "max_map_chunks"):
             _positive_int(f"model.{name}", getattr(self, name))
-        for name in ("element_hidden", "element_layers"):
+        for name in ("element_hidden", "element_layers", "decoder_hidden", "decoder_layers"):
             if getattr(self, name) is not None:
                 _positive_int(f"model.{name}", getattr(self, name))
         _positive_int("model.max_agents", self.max_agents)

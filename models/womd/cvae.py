@@ -52,7 +52,8 @@ class WomdCVAE(nn.Module):
             self.prior_encoder = GaussianEncoder(3 * d, config.latent_dim, h, n, *bounds)
             self.posterior_encoder = GaussianEncoder(4 * d, config.latent_dim, h, n, *bounds)
         self.future_encoder = MLP(FUTURE_STEPS * FUTURE_FEATURES, d, h, n)
-        self.decoder = MLP(3 * d + self.latent_size, FUTURE_STEPS * 2, h, n)
+        self.decoder = MLP(3 * d + self.latent_size, FUTURE_STEPS * 2,
+                           config.decoder_hidden or h, config.decoder_layers or n)
 
     @property
     def latent_size(self) -> int:
