@@ -211,10 +211,11 @@ def main(cvae_dir: str, shards: str, futures_path: str, max_scenes: int = 500) -
         print(f"  mean gap (model - sim) along {_fmt(stack('gap/along').mean(0))} "
               f"|along| {_fmt(np.abs(stack('gap/along')).mean(0))} "
               f"|cross| {_fmt(np.abs(stack('gap/cross')).mean(0))}")
+        lane_model, lane_rec = stack("lane/model"), stack("lane/recorded")
+        lanes = (f"model {np.nanmean(lane_model):.2f} recorded {np.nanmean(lane_rec):.2f} m"
+                 if np.isfinite(lane_model).any() else "no vehicle")
         print(f"  mean speed over 8 s: model {stack('speed/model').mean():.2f} sim "
-              f"{stack('speed/sim').mean():.2f} m/s; final point to nearest lane: model "
-              f"{np.nanmean(stack('lane/model')):.2f} recorded "
-              f"{np.nanmean(stack('lane/recorded')):.2f} m")
+              f"{stack('speed/sim').mean():.2f} m/s; final point to nearest lane: {lanes}")
 
 
 def _fmt(values: np.ndarray) -> str:

@@ -14,7 +14,7 @@ from tests.models.womd_eval.stub import write_futures_file
 
 SCRIPTS = Path(__file__).resolve().parents[3] / "scripts"
 NAMES = ("womd-calibration.py", "womd-calibration-bounds.py", "womd-k1-bias.py",
-         "womd-biaser-diagnosis.py")
+         "womd-biaser-diagnosis.py", "womd-error-decomposition.py")
 
 
 def test_docs_quote_exactly_these_scripts() -> None:
@@ -61,6 +61,9 @@ def test_each_script_runs_on_the_fixtures(tiny_pair: tuple[Path, Path], fixture_
     out = _run("womd-calibration.py", [cvae, shards, str(futures_file), "12", "0,1"],
                monkeypatch, capsys)
     assert out.startswith("scenes 12;") and "T=0.0: FDE(1)" in out and "T=1.0: FDE(1)" in out
+    out = _run("womd-error-decomposition.py", [cvae, shards, str(futures_file), "12"],
+               monkeypatch, capsys)
+    assert out.startswith("scenes 12;") and "== all (" in out and "sim-mean disp" in out
     out = _run("womd-k1-bias.py", [cvae, shards, "12"], monkeypatch, capsys)
     assert out.startswith("12 scenes, 1024 unbiased samples") and "K = 256:" in out
     out = _run("womd-biaser-diagnosis.py", [cvae, biaser, shards, "0.95", "12"], monkeypatch,
