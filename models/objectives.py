@@ -155,3 +155,68 @@ def sample_sigma(
         return (4.0 - torch.pow(4.0, u)) / 3.0
     else:
         raise ValueError(f"sampler: unknown sigma sampler {sampler!r}")
+
+
+def expected_risk_loss(offset: float, noise_std: float, asymmetry: float,
+                       form: RhoForm = RhoForm.CONTINUOUS, points: int = 4001) -> float:
+    """E[rho(offset + e)] for Gaussian noise e ~ N(0, noise_std^2), by quadrature.
+
+    Args:
+        offset: the systematic error d of r_hat - r.
+        noise_std: standard deviation of the noise of r_hat - r (>= 0).
+        asymmetry: the scale s of rho.
+        form: rho's form.
+        points: trapezoid nodes over +-8 standard deviations (the kinks of rho at 0 and
+            1 / s cost the rule its higher order, not its convergence).
+    """
+    if not noise_std >= 0:
+        raise ValueError(f"noise_std: must be >= 0, got {noise_std}")
+    if noise_std == 0:
+        return float(asymmetric_risk_loss(torch.tensor(offset, dtype=torch.float64),
+                                          asymmetry, form))
+    u = torch.linspace(-8.0, 8.0, points, dtype=torch.float64)
+    weight = torch.exp(-0.5 * u * u)
+    values = asymmetric_risk_loss(offset + noise_std * u, asymmetry, form)
+    return float(torch.trapezoid(values * weight, u) / torch.trapezoid(weight, u))
+
+
+def risk_loss_bias(noise_std: float, asymmetry: float,
+                   form: RhoForm = RhoForm.CONTINUOUS) -> float:
+    """Return the systematic error d* = argmin_d E[rho(d + e)], e ~ N(0, noise_std^2).
+
+    A biased encoder trained on rho(r_hat - r) whose r_hat - r carries zero-mean noise of
+    this size (the finite K1 of the target, the finite K2 of r_hat, what the network cannot
+    fit) settles, without the KL term, at r_hat - r = d* on average, not at 0: the noise
+    below zero costs s per unit, above 1 / s only 1 / e. d* is 0 for noise far below
+    1 / s (rho is then s |e|, whose minimiser is the median) and grows about linearly in
+    the noise above it (s = 200: 0.26, 0.58, 1.16 noise standard deviations at 0.01, 0.02,
+    0.05). Found by a grid over [-1, 8] standard deviations refined by golden section.
+
+    Args:
+        noise_std: standard deviation of the noise (>= 0).
+        asymmetry: the scale s of rho (> 0).
+        form: rho's form.
+
+    Returns:
+        d*, in the units of the risk.
+    """
+    if not asymmetry > 0:
+        raise ValueError(f"asymmetry: must be > 0, got {asymmetry}")
+    if not noise_std >= 0:
+        raise ValueError(f"noise_std: must be >= 0, got {noise_std}")
+    if noise_std == 0:
+        return 0.0
+    step = noise_std / 20.0
+    grid = [-noise_std + i * step for i in range(181)]
+    losses = [expected_risk_loss(d, noise_std, asymmetry, form) for d in grid]
+    best = min(range(len(grid)), key=losses.__getitem__)
+    lo, hi = grid[max(best - 1, 0)], grid[min(best + 1, len(grid) - 1)]
+    golden = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(40):
+        a, b = hi - golden * (hi - lo), lo + golden * (hi - lo)
+        if (expected_risk_loss(a, noise_std, asymmetry, form)
+                < expected_risk_loss(b, noise_std, asymmetry, form)):
+            hi = b
+        else:
+            lo = a
+    return 0.5 * (lo + hi)
