@@ -206,6 +206,10 @@ DIDACTIC_ALGORITHM1: Final[Algorithm1Config] = Algorithm1Config(
 """The didactic family's Algorithm 1 defaults (the reference code's didactic settings)."""
 
 
+BIASER_VAL_SPLITS: Final[tuple[str, ...]] = ("val", "test")
+"""Simulator splits that can pick the biaser's ``best.pt`` (``BiaserTrainConfig.val_split``)."""
+
+
 @dataclass(frozen=True)
 class BiaserTrainConfig:
     """Phase 2: the risk-biased encoder trained by Algorithm 1 (CVAE frozen).
@@ -238,6 +242,10 @@ class BiaserTrainConfig:
         lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
             (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
         lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
+        val_split: the scenes that pick ``best.pt`` (their first ``val_size``): "val"
+            (default), the validation split, whose scenes Table 3 also reports; or "test",
+            the simulator's test split (its own seed), disjoint from the training and the
+            Table 3 scenes, so the selection does not look at the reported scenes.
         sigma_gate: with ``residual``, the offset is multiplied by sigma, so sigma = 0 gives
             exactly the inferred prior (CVaR_0 is the mean: the prior is then the KL-minimal
             solution) and the offset must grow with sigma; without it the encoder learned
@@ -260,6 +268,7 @@ class BiaserTrainConfig:
     sigma_gate: bool = True
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    val_split: str = "val"
 
     @classmethod
     def from_json_fields(cls, data: dict[str, Any], where: str) -> dict[str, Any]:
@@ -283,6 +292,9 @@ class BiaserTrainConfig:
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"biaser.{name} must be an integer >= 1, got {value!r}")
         _positive("biaser.lr", self.lr)
+        if self.val_split not in BIASER_VAL_SPLITS:
+            raise ValueError(f"biaser.val_split must be one of {list(BIASER_VAL_SPLITS)}, got "
+                             f"{self.val_split!r}")
         if not isinstance(self.algorithm1, Algorithm1Config):
             raise ValueError(f"biaser.algorithm1 must be an Algorithm1Config, got "
                              f"{type(self.algorithm1).__name__}")

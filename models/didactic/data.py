@@ -84,3 +84,19 @@ def load_splits(config: DataConfig) -> tuple[TrajectoryData, TrajectoryData]:
     train = load_or_generate(Split.TRAIN, sim_config, cache, size=config.train_size)
     val = load_or_generate(Split.VAL, sim_config, cache, size=config.val_size)
     return train, val
+
+
+def load_split(config: DataConfig, split: str, size: int | None) -> TrajectoryData:
+    """Return the first ``size`` scenes (None: all) of a simulator split (cached once).
+
+    Args:
+        config: gives the cache folder.
+        split: "train", "val" or "test" (``sim.dataset.Split``; each has its own seed).
+        size: scenes wanted; a smaller size is its own cached file of the same seed.
+    """
+    from pathlib import Path
+
+    from sim.config import SimConfig
+    from sim.dataset import Split, load_or_generate
+
+    return load_or_generate(Split(split), SimConfig(), Path(config.cache_dir), size=size)

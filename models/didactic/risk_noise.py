@@ -11,6 +11,8 @@ this module measures, per risk level sigma, on the first N scenes of a split:
   the K1 samples, with the training's latent sampling);
 - ``estimate_std``: the same for r_hat at the training K2;
 - ``noise_std``: their quadrature sum, the noise rho sees per scene;
+- ``target_bias``: the mean of r - r* (the finite-K1 CVaR estimate is biased low at high
+  sigma: the biaser learns that lower target);
 - ``error_mean``: the systematic part, mean of r_hat* - r* (``--reference-samples`` draws
   each), what Table 3's risk error column measures at 4 samples on the validation split;
 - ``error_spread``: its standard deviation over scenes (what the network does not fit);
@@ -112,6 +114,7 @@ def measure(cvae: DidacticCVAE, biaser: BiasedEncoder, data: TrajectoryData,
         rows.append({
             "sigma": float(sigma), "scenes": len(data), "k1": config.k1, "k2": config.k2,
             "target_std": target_std, "estimate_std": estimate_std, "noise_std": noise_std,
+            "target_bias": float((0.5 * (r_a + r_b) - r_ref).mean()),
             "error_mean": float(systematic.mean()),
             "error_mean_stderr": float(systematic.std() / math.sqrt(len(data))),
             "error_spread": float(systematic.std()),

@@ -29,7 +29,13 @@ from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.checkpoints import load_cvae, with_todays_defaults
 from models.didactic.config import BiaserTrainConfig, DidacticPreset
 from models.didactic.cvae import DidacticCVAE
-from models.didactic.data import TrajectoryData, head, load_splits, shuffled_batches
+from models.didactic.data import (
+    TrajectoryData,
+    head,
+    load_split,
+    load_splits,
+    shuffled_batches,
+)
 from models.training.config_io import to_jsonable
 from models.training.trainer import (
     Selection,
@@ -143,7 +149,10 @@ def train_biaser(
     cvae, cvae_config, cvae_path = load_cvae(cvae_dir, expect_model=preset.model)
     train, val = data if data is not None else load_splits(preset.data)
     train = head(head(train, preset.data.train_size), preset.biaser.train_size)
-    val = head(head(val, preset.data.val_size), preset.biaser.val_size)
+    if data is None and preset.biaser.val_split != "val":
+        val = load_split(preset.data, preset.biaser.val_split, preset.biaser.val_size)
+    else:
+        val = head(head(val, preset.data.val_size), preset.biaser.val_size)
     generator = seeded_setup(preset.biaser.seed, preset.torch_threads)
     print(f"caching K1={preset.biaser.algorithm1.k1} unbiased costs for {len(train)} + "
           f"{len(val)} scenes",
