@@ -25,10 +25,17 @@ class RhoForm(str, Enum):
     than the one just before the jump: the loss is not monotone in the over-estimate.
     CONTINUOUS (default): s|e| if s e <= 1 else 1 + log(s e). Same slopes on both sides,
     continuous and monotone for e >= 0, so the optimiser never sees that reward cliff.
+    QUADRATIC: the continuous form with its kink at 0 replaced by a parabola, (s e)^2 / 2 for
+    |s e| <= 1, s|e| - 1/2 below, 1/2 + log(s e) above (value and slope continuous at
+    s e = +-1). Inside the band |e| <= 1 / s it is least squares, whose minimiser under
+    zero-mean or skewed misfit is the mean, not the median: the per-scene errors of the
+    continuous form's median fit can average far from 0 when their spread is skewed
+    (docs/didactic.md). Beyond the band it keeps rho's asymmetry.
     """
 
     PAPER = "paper"
     CONTINUOUS = "continuous"
+    QUADRATIC = "quadratic"
 
 
 def asymmetric_risk_loss(
@@ -56,6 +63,10 @@ def asymmetric_risk_loss(
         large = log_part
     elif form is RhoForm.CONTINUOUS:
         large = 1.0 + log_part
+    elif form is RhoForm.QUADRATIC:
+        inside = 0.5 * scaled * scaled
+        return torch.where(scaled > 1.0, 0.5 + log_part,
+                           torch.where(scaled < -1.0, linear - 0.5, inside))
     else:
         raise ValueError(f"form: unknown rho form {form!r}")
     return torch.where(scaled <= 1.0, linear, large)

@@ -62,3 +62,29 @@ def test_bad_values_are_refused() -> None:
         risk_loss_bias(-1.0, 200.0)
     with pytest.raises(ValueError, match="asymmetry"):
         risk_loss_bias(0.01, 0.0)
+
+
+def test_quadratic_form_values_and_continuity() -> None:
+    s = 10.0
+    e = torch.tensor([-0.3, -0.1, -0.05, 0.0, 0.05, 0.1, 0.3], dtype=torch.float64)
+    expected = torch.tensor([2.5, 0.5, 0.125, 0.0, 0.125, 0.5,
+                             0.5 + float(torch.log(torch.tensor(3.0)))], dtype=torch.float64)
+    assert torch.allclose(asymmetric_risk_loss(e, s, RhoForm.QUADRATIC), expected)
+    for edge in (-0.1, 0.1):  # value and slope continuous at s e = +-1
+        x = torch.tensor([edge - 1e-7, edge + 1e-7], dtype=torch.float64, requires_grad=True)
+        y = asymmetric_risk_loss(x, s, RhoForm.QUADRATIC)
+        y.sum().backward()
+        assert abs(float(y[1] - y[0])) < 1e-5
+        assert x.grad is not None and abs(float(x.grad[1] - x.grad[0])) < 1e-4
+
+
+def test_quadratic_form_fits_the_mean_of_a_skewed_misfit_where_continuous_fits_the_median() \
+        -> None:
+    # per-scene misfits inside the band |e| < 1 / s: 70% at -0.02, 30% at +0.06 (mean 0.004,
+    # median -0.02). The offset d minimising mean rho(d + e) is minus the mean for the
+    # quadratic form (least squares) and minus the median for the continuous form (L1).
+    e = torch.tensor([-0.02] * 7 + [0.06] * 3, dtype=torch.float64)
+    grid = torch.linspace(-0.05, 0.05, 10_001, dtype=torch.float64)
+    for form, expected in ((RhoForm.QUADRATIC, -0.004), (RhoForm.CONTINUOUS, 0.02)):
+        losses = asymmetric_risk_loss(grid[:, None] + e[None, :], 10.0, form).mean(-1)
+        assert float(grid[int(losses.argmin())]) == pytest.approx(expected, abs=2e-5)
