@@ -42,7 +42,7 @@ from models.cost import TTCCostConfig
 from models.didactic.adapter import DidacticAdapter, chunks, sorted_unbiased_costs
 from models.didactic.biased_encoder import BiasedEncoder
 from models.didactic.cvae import DidacticCVAE
-from models.didactic.data import TrajectoryData
+from models.didactic.data import TensorData, TrajectoryData
 from models.latent.gaussian import LatentSampling
 from models.objectives import asymmetric_risk_loss, risk_loss_bias
 from models.risk import cvar_from_sorted
@@ -147,6 +147,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sigma", type=float, nargs="+", default=[0.3, 0.5, 0.8, 0.95])
     parser.add_argument("--reference-samples", type=int, default=4096)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--data-seed", type=int, default=None,
+                        help="simulate --scenes fresh scenes with this seed instead of a split "
+                             "(scenes no training, selection or Table 3 run has seen)")
     parser.add_argument("--cache-dir", default=None,
                         help="data cache (default: the biaser config's data.cache_dir)")
     args = parser.parse_args(argv)
@@ -167,11 +170,20 @@ def main(argv: list[str] | None = None) -> int:
     if args.cache_dir is not None:
         from dataclasses import replace
         preset = replace(preset, data=replace(preset.data, cache_dir=args.cache_dir))
-    train, val = load_splits(preset.data)
-    data = head(train if args.split == "train" else val, args.scenes)
+    if args.data_seed is not None:
+        from sim.dataset import generate
+
+        d = generate(args.scenes, seed=args.data_seed)
+        data: TrajectoryData = TensorData(d.agent_past, d.agent_future, d.robot_past,
+                                          d.robot_future)
+        split = f"seed {args.data_seed}"
+    else:
+        train, val = load_splits(preset.data)
+        data = head(train if args.split == "train" else val, args.scenes)
+        split = args.split
     for row in measure(cvae, biaser, data, preset.cost, preset.biaser.algorithm1, args.sigma,
                        args.reference_samples, args.seed):
-        print(json.dumps({"checkpoint": str(path), "split": args.split, **row}), flush=True)
+        print(json.dumps({"checkpoint": str(path), "split": split, **row}), flush=True)
     return 0
 
 
