@@ -225,8 +225,9 @@ class BiaserTrainConfig:
         lr: Adam learning rate.
         algorithm1: K1 (unbiased samples per scene of the reference risk, cached once,
             sorted; reference 512), K2 (biased samples of r_hat; 256), the asymmetry s of rho
-            (reference 200), rho's form ("continuous", default, 1 + log(s e) above s e = 1, or
-            "paper"), the sigma sampler (reference "log-uniform": sigma = (4 - 4^U)/3), the
+            (reference 200), rho's form ("continuous", default, 1 + log(s e) above s e = 1;
+            "paper"; or "quadratic", least squares inside |s e| <= 1), the sigma sampler
+            (reference "log-uniform": sigma = (4 - 4^U)/3), the
             penalty schedule (alpha / beta from 3.33, x 1.5 per epoch, at most 1e5; alpha +
             beta = 1), the validation risk levels, the latent sampling in training ("rqmc":
             randomised Sobol points, lower variance of r and r_hat, which the asymmetric loss

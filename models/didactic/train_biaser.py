@@ -144,12 +144,14 @@ def train_biaser(
         out_dir: output folder.
         resume: continue ``out_dir/last.pt`` (config must match; ``biaser.epochs`` may grow).
         progress: progress bars.
-        data: (train, val) to use instead of the simulator's cached splits.
+        data: (train, val) to use instead of the simulator's cached splits; with
+            ``biaser.val_split`` "test" the selection scenes still come from the simulator's
+            test split.
     """
     cvae, cvae_config, cvae_path = load_cvae(cvae_dir, expect_model=preset.model)
     train, val = data if data is not None else load_splits(preset.data)
     train = head(head(train, preset.data.train_size), preset.biaser.train_size)
-    if data is None and preset.biaser.val_split != "val":
+    if preset.biaser.val_split != "val":  # the simulator's own split, also when data is given
         val = load_split(preset.data, preset.biaser.val_split, preset.biaser.val_size)
     else:
         val = head(head(val, preset.data.val_size), preset.biaser.val_size)
