@@ -278,8 +278,13 @@ class BiaserTrainConfig:
         return {**rest, "algorithm1": config}
 
     def to_json_fields(self) -> dict[str, Any]:
-        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"}
+        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them.
+
+        ``val_split`` is written only when it is not "val", so a saved config of every other
+        setting keeps the layout of the configs written before it could be set.
+        """
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"
+               and not (f.name == "val_split" and self.val_split == "val")}
         return {**out, **algorithm1_fields(self.algorithm1)}
 
     def __post_init__(self) -> None:

@@ -69,3 +69,12 @@ def test_biaser_selects_on_the_test_split_also_when_data_is_given(
     assert calls == [("test", 9)]
     cache = torch.load(tmp_path / "b" / tb.K1_CACHE_NAME, weights_only=True)
     assert cache["tensors"]["val"].shape == (9, 16)
+
+
+def test_val_split_is_saved_only_when_it_is_not_the_default() -> None:
+    from models.training.config_io import dataclass_from_dict, to_jsonable
+
+    assert "val_split" not in to_jsonable(BiaserTrainConfig())
+    saved = to_jsonable(BiaserTrainConfig(val_split="test"))
+    assert saved["val_split"] == "test"
+    assert dataclass_from_dict(BiaserTrainConfig, saved, "biaser").val_split == "test"
