@@ -15,8 +15,10 @@ from sim.dataset import SPLIT_SEEDS, Split, generate
 
 def test_default_is_the_validation_split() -> None:
     assert BiaserTrainConfig().val_split == "val"
-    for name in ("didactic", "didactic-tiny", "didactic-mixture", "didactic-energy"):
+    for name in ("didactic", "didactic-tiny", "didactic-mixture", "didactic-reference"):
         assert load_preset(name).biaser.val_split == "val"
+    for name in ("didactic-energy", "didactic-mixture-energy"):
+        assert load_preset(name).biaser.val_split == "test"
 
 
 def test_other_splits_are_refused_naming_the_field() -> None:
