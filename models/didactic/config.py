@@ -206,6 +206,10 @@ DIDACTIC_ALGORITHM1: Final[Algorithm1Config] = Algorithm1Config(
 """The didactic family's Algorithm 1 defaults (the reference code's didactic settings)."""
 
 
+BIASER_VAL_SPLITS: Final[tuple[str, ...]] = ("val", "test")
+"""Simulator splits that can pick the biaser's ``best.pt`` (``BiaserTrainConfig.val_split``)."""
+
+
 @dataclass(frozen=True)
 class BiaserTrainConfig:
     """Phase 2: the risk-biased encoder trained by Algorithm 1 (CVAE frozen).
@@ -221,8 +225,9 @@ class BiaserTrainConfig:
         lr: Adam learning rate.
         algorithm1: K1 (unbiased samples per scene of the reference risk, cached once,
             sorted; reference 512), K2 (biased samples of r_hat; 256), the asymmetry s of rho
-            (reference 200), rho's form ("continuous", default, 1 + log(s e) above s e = 1, or
-            "paper"), the sigma sampler (reference "log-uniform": sigma = (4 - 4^U)/3), the
+            (reference 200), rho's form ("continuous", default, 1 + log(s e) above s e = 1;
+            "paper"; or "quadratic", least squares inside |s e| <= 1), the sigma sampler
+            (reference "log-uniform": sigma = (4 - 4^U)/3), the
             penalty schedule (alpha / beta from 3.33, x 1.5 per epoch, at most 1e5; alpha +
             beta = 1), the validation risk levels, the latent sampling in training ("rqmc":
             randomised Sobol points, lower variance of r and r_hat, which the asymmetric loss
@@ -238,6 +243,10 @@ class BiaserTrainConfig:
         lr_schedule: "constant" (default) or "cosine" decay of the lr over the whole run
             (per step, down to ``lr * lr_min_factor``; ``models.training.trainer``).
         lr_min_factor: final lr of the cosine as a fraction of ``lr``, in [0, 1].
+        val_split: the scenes that pick ``best.pt`` (their first ``val_size``): "val"
+            (default), the validation split, whose scenes Table 3 also reports; or "test",
+            the simulator's test split (its own seed), disjoint from the training and the
+            Table 3 scenes, so the selection does not look at the reported scenes.
         sigma_gate: with ``residual``, the offset is multiplied by sigma, so sigma = 0 gives
             exactly the inferred prior (CVaR_0 is the mean: the prior is then the KL-minimal
             solution) and the offset must grow with sigma; without it the encoder learned
@@ -260,6 +269,7 @@ class BiaserTrainConfig:
     sigma_gate: bool = True
     lr_schedule: LRSchedule = LRSchedule.CONSTANT
     lr_min_factor: float = 0.0
+    val_split: str = "val"
 
     @classmethod
     def from_json_fields(cls, data: dict[str, Any], where: str) -> dict[str, Any]:
@@ -268,8 +278,13 @@ class BiaserTrainConfig:
         return {**rest, "algorithm1": config}
 
     def to_json_fields(self) -> dict[str, Any]:
-        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"}
+        """Return the JSON layout: this section's fields, ``algorithm1``'s flat beside them.
+
+        ``val_split`` is written only when it is not "val", so a saved config of every other
+        setting keeps the layout of the configs written before it could be set.
+        """
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "algorithm1"
+               and not (f.name == "val_split" and self.val_split == "val")}
         return {**out, **algorithm1_fields(self.algorithm1)}
 
     def __post_init__(self) -> None:
@@ -283,6 +298,9 @@ class BiaserTrainConfig:
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"biaser.{name} must be an integer >= 1, got {value!r}")
         _positive("biaser.lr", self.lr)
+        if self.val_split not in BIASER_VAL_SPLITS:
+            raise ValueError(f"biaser.val_split must be one of {list(BIASER_VAL_SPLITS)}, got "
+                             f"{self.val_split!r}")
         if not isinstance(self.algorithm1, Algorithm1Config):
             raise ValueError(f"biaser.algorithm1 must be an Algorithm1Config, got "
                              f"{type(self.algorithm1).__name__}")
