@@ -4,7 +4,8 @@ A file is written under a unique hidden temporary name in its own folder (same f
 the final `os.replace` is atomic on POSIX) and renamed over the target only once it is whole.
 A reader therefore sees the old file or the new one, never a half-written one; a crash or an
 exception leaves the old file untouched and removes the temporary. Leftover temporaries of a
-killed process match `TEMP_GLOB` and can be swept by the next run (`remove_stale_temporaries`).
+killed process match `TEMP_GLOB` and can be swept by the next run (`remove_stale_temporaries`);
+so can the staging folders of `make_staging_dir` (`remove_stale_staging`).
 Temporary names carry a tag of the host that writes them, so that processes on several hosts
 writing into one shared folder (`rap preprocess --shard i/n`) never sweep each other's work.
 """
@@ -15,7 +16,9 @@ import contextlib
 import hashlib
 import json
 import os
+import shutil
 import socket
+import tempfile
 import time
 import uuid
 from collections.abc import Iterator
@@ -95,14 +98,50 @@ def remove_stale_temporaries(folder: str | Path) -> list[Path]:
         parts = tmp.name.rsplit(".", 3)  # [".name", pid, "host-random" or "random", "tmp"]
         pid = int(parts[1]) if len(parts) == 4 and parts[1].isdigit() else None
         host = parts[2].split("-")[0] if len(parts) == 4 and "-" in parts[2] else HOST_TAG
-        if host != HOST_TAG:
-            if not _untouched_for(tmp, FOREIGN_TEMP_MAX_AGE_S):
-                continue
-        elif pid is not None and (pid == os.getpid() or _alive(pid)):
-            continue
-        tmp.unlink(missing_ok=True)
-        removed.append(tmp)
+        if _writer_gone(tmp, pid, host):
+            tmp.unlink(missing_ok=True)
+            removed.append(tmp)
     return removed
+
+
+def make_staging_dir(folder: str | Path, prefix: str) -> Path:
+    """Create a new hidden folder `{prefix}{pid}.{host tag}-{random}` in `folder`.
+
+    A command that writes a whole set of files into it and moves them out once complete can
+    sweep the folders of killed runs with `remove_stale_staging` (same rules as temporaries).
+    """
+    return Path(tempfile.mkdtemp(prefix=f"{prefix}{os.getpid()}.{HOST_TAG}-", dir=folder))
+
+
+def remove_stale_staging(folder: str | Path, prefix: str) -> list[Path]:
+    """Remove the `make_staging_dir` folders in `folder` left by processes that no longer run.
+
+    The rules of `remove_stale_temporaries`: a folder of a live process (or of this one) is
+    kept, one of another host only once untouched for `FOREIGN_TEMP_MAX_AGE_S`; a folder whose
+    name carries no pid (an older layout) is taken as stale.
+
+    Returns:
+        The removed folders.
+    """
+    removed: list[Path] = []
+    for staging in sorted(Path(folder).glob(f"{prefix}*")):
+        if not staging.is_dir():
+            continue
+        parts = staging.name[len(prefix):].split(".", 1)  # [pid, "host-random"]
+        tagged = len(parts) == 2 and parts[0].isdigit() and "-" in parts[1]
+        pid = int(parts[0]) if tagged else None
+        host = parts[1].split("-")[0] if tagged else HOST_TAG
+        if _writer_gone(staging, pid, host):
+            shutil.rmtree(staging, ignore_errors=True)
+            removed.append(staging)
+    return removed
+
+
+def _writer_gone(path: Path, pid: int | None, host: str) -> bool:
+    """Whether the process named in `path`'s name (pid, host tag) can no longer write to it."""
+    if host != HOST_TAG:
+        return _untouched_for(path, FOREIGN_TEMP_MAX_AGE_S)
+    return pid is None or not (pid == os.getpid() or _alive(pid))
 
 
 def _untouched_for(path: Path, seconds: float) -> bool:

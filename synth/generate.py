@@ -13,18 +13,16 @@ it in only once every file is complete, `synth_config.json` last: an interrupted
 run leaves nothing of itself, and a folder holding an earlier set is refused, or, with
 `overwrite`, has that set's files removed (those the new set does not have too) before the
 new one moves in. Files of the folder that belong to no set are left alone. The staging
-folder's name carries the process ID of its run (`.synth-staging-PID-*`); a run killed with
--9 cannot remove its own, so the next run into the folder removes every staging folder whose
-process has gone, and leaves those of a run still going.
+folder's name carries the process ID and host of its run (`rapio.atomic.make_staging_dir`);
+a run killed with -9 cannot remove its own, so the next run into the folder removes every
+staging folder whose process has gone, and leaves those of a run still going.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import os
 import shutil
-import tempfile
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
@@ -32,7 +30,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from preprocess.womd.scenario import SourceFormat
-from rapio.atomic import atomic_path, atomic_write_json
+from rapio.atomic import atomic_path, atomic_write_json, make_staging_dir, remove_stale_staging
 from rapio.errors import FieldError
 from synth.build import GeneratedScene, encode, generate_scenes
 from synth.families import FAMILIES
@@ -256,8 +254,8 @@ def run_generate(
     out.mkdir(parents=True, exist_ok=True)
     from preprocess.workers import sigterm_raises
 
-    remove_stale_staging(out)
-    staging = Path(tempfile.mkdtemp(prefix=f"{STAGING_PREFIX}{os.getpid()}-", dir=out))
+    remove_stale_staging(out, STAGING_PREFIX)
+    staging = make_staging_dir(out, STAGING_PREFIX)
     with sigterm_raises():  # `kill PID` cleans up as Ctrl-C does (preprocess.workers.Terminated)
         try:
             summary = _generate_into(config, staging, workers, show_progress)
@@ -274,37 +272,7 @@ def run_generate(
 
 
 STAGING_PREFIX: Final[str] = ".synth-staging-"
-"""Start of a run's hidden staging folder name, followed by its process ID and a dash."""
-
-
-def _process_alive(pid: int) -> bool:
-    """Whether a process `pid` exists on this machine (one of another user counts)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def remove_stale_staging(out_dir: Path) -> list[Path]:
-    """Remove the staging folders in `out_dir` left by runs that no longer exist.
-
-    A staging folder is stale when the process ID in its name is not a live process; one
-    whose name carries no process ID (made before the ID was part of it) is stale too. The
-    folders of live runs are kept. Returns the folders removed.
-    """
-    removed = []
-    for folder in sorted(out_dir.glob(f"{STAGING_PREFIX}*")):
-        if not folder.is_dir():
-            continue
-        pid_text = folder.name[len(STAGING_PREFIX):].split("-", 1)[0]
-        if pid_text.isdigit() and int(pid_text) > 0 and _process_alive(int(pid_text)):
-            continue
-        shutil.rmtree(folder, ignore_errors=True)
-        removed.append(folder)
-    return removed
+"""Start of a run's hidden staging folder name (`rapio.atomic.make_staging_dir`)."""
 
 
 def _generate_into(config: SynthConfig, out: Path, workers: int,

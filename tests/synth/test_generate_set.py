@@ -115,16 +115,23 @@ def test_a_killed_runs_staging_is_removed_by_the_next_run(earlier: Path) -> None
     gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True)
     dead_pid = int(gone.stdout)
-    stale = earlier / f"{generate.STAGING_PREFIX}{dead_pid}-abc"
-    older = earlier / f"{generate.STAGING_PREFIX}q1w2e3"  # a name from before the PID
-    live = earlier / f"{generate.STAGING_PREFIX}{os.getpid()}-def"
-    for folder in (stale, older, live):
+    from rapio.atomic import HOST_TAG
+
+    prefix = generate.STAGING_PREFIX
+    stale = earlier / f"{prefix}{dead_pid}.{HOST_TAG}-abc"
+    older = earlier / f"{prefix}q1w2e3"  # a name from before the PID was part of it
+    live = earlier / f"{prefix}{os.getpid()}.{HOST_TAG}-def"
+    other_host = earlier / f"{prefix}{dead_pid}.zzzzzz-ghi"  # recent: its writer may live
+    for folder in (stale, older, live, other_host):
         folder.mkdir()
         (folder / "synth.tfrecord-00000-of-00001").write_bytes(b"half")
     run_generate(SynthConfig(scenes=2, seed=2), earlier, show_progress=False, overwrite=True)
     assert not stale.exists() and not older.exists()
     assert (live / "synth.tfrecord-00000-of-00001").read_bytes() == b"half"
+    assert (other_host / "synth.tfrecord-00000-of-00001").read_bytes() == b"half"
     assert len(read_labels(earlier)) == 2
+    left = {p.name for p in earlier.iterdir() if p.name.startswith(prefix)}
+    assert left == {live.name, other_host.name}  # this run's own staging folder is gone too
 
 
 def test_a_refused_run_removes_nothing(earlier: Path) -> None:
