@@ -30,7 +30,7 @@ from torch import Tensor
 
 from models.risk import compute_risk
 from planning.cem import CEMConfig, PlannerKind, cem_search
-from planning.tracking import reference_directions, tracking_cost_along
+from planning.tracking import reference_directions
 from riskcore.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
 from synth.paths import Path
 
@@ -38,6 +38,8 @@ CHUNK_ELEMENTS: int = 48_000
 """Candidate x agent x step elements of one TTC pass (see `RoutePlanner.ttc_costs`)."""
 TABLE_STEP_M: float = 0.5
 """Spacing of the path tables the candidates are evaluated on."""
+CELL_FLOATS: int = 8
+"""float32 per path-table cell (six used, padded to 32 bytes)."""
 
 
 @dataclass
@@ -113,18 +115,23 @@ class PathTables:
     """Each scene's ego path sampled every TABLE_STEP_M from s_lo_m (torch).
 
     `cells` packs, per table point, what a lookup needs in one gather: the point, the step to
-    the next point and the unit heading, (S, G, 6) = (x, y, x1 - x, y1 - y, cos, sin).
+    the next point and the unit heading, padded to eight float32 (32 bytes, a size numpy's
+    take copies with one move per item): (S, G, 8) = (x, y, x1 - x, y1 - y, cos, sin, 0, 0).
     """
 
     s_lo_m: Tensor  # (S,)
     xy_m: Tensor  # (S, G, 2)
     unit: Tensor  # (S, G, 2)
-    cells: Tensor = field(init=False)  # (S, G, 6)
+    cells: Tensor = field(init=False)  # (S, G, 8)
 
     def __post_init__(self) -> None:
         step = torch.zeros_like(self.xy_m)
         step[:, :-1] = self.xy_m[:, 1:] - self.xy_m[:, :-1]
-        self.cells = torch.cat([self.xy_m, step, self.unit], -1).contiguous()
+        pad = torch.zeros_like(self.xy_m)
+        self.cells = torch.cat([self.xy_m, step, self.unit, pad], -1).contiguous()
+        rows = self.cells.reshape(-1, CELL_FLOATS).numpy()
+        self._items = rows.view(np.dtype((np.void, rows.itemsize * CELL_FLOATS))).reshape(-1)
+        self._lo = self.s_lo_m.numpy()
 
     @staticmethod
     def of(paths: list[Path], s_now_m: np.ndarray, span_m: float) -> PathTables:
@@ -141,34 +148,47 @@ class PathTables:
             torch.from_numpy(unit).float(),
         )
 
-    def gather(self, flat: Tensor) -> Tensor:
-        """(E, 6) cells at flat indices into (S * G): `cells.reshape(-1, 6)[flat]`.
+    def gather(self, flat: np.ndarray) -> Tensor:
+        """(E, 8) cells at flat indices into (S * G): `cells.reshape(-1, 8)[flat]`.
 
-        Each cell's six float32 are moved as one 24-byte item by numpy's take, about twice
-        as fast here as torch's row-wise index_select (the same values: a copy).
+        Each cell's eight float32 are moved as one 32-byte item by numpy's take (a size it
+        copies with one move per item; 24-byte items take a generic copy, 1.7x slower here).
         """
-        rows = self.cells.reshape(-1, 6).numpy()
-        items = rows.view(np.dtype((np.void, rows.itemsize * 6))).reshape(-1)
-        picked = items.take(flat.numpy())
-        return torch.from_numpy(picked.view(np.float32).reshape(-1, 6))
+        picked = self._items.take(flat)
+        return torch.from_numpy(picked.view(np.float32).reshape(-1, CELL_FLOATS))
 
     def evaluate(self, s_m: Tensor, v_mps: Tensor) -> tuple[Tensor, Tensor]:
         """Positions and velocities (S, ..., T, 2) at arc lengths / speeds (S, ..., T).
 
         Linear interpolation between the two table points around each arc length (clamped
-        to the table), the velocity along the heading of the point below.
+        to the table), the velocity along the heading of the point below. The index
+        arithmetic runs in numpy (float32, the same operations as torch's, so the same
+        values), the interpolation in torch's addcmul. The results are views of one
+        (2, S, ..., T) block per output, x then y: each component is contiguous, which the
+        TTC kernel and the tracking term read one at a time.
         """
         s, g = s_m.shape[0], self.xy_m.shape[1]
         lead = s_m.shape[1:]
-        rel = (s_m - self.s_lo_m.view(s, *([1] * len(lead)))) / TABLE_STEP_M
-        rel = rel.clamp(0.0, g - 1.001).reshape(s, -1)
-        i0 = rel.floor()
-        frac = (rel - i0).reshape(-1, 1)
-        flat = i0.long().add_(g * torch.arange(s).unsqueeze(-1)).reshape(-1)
-        cell = self.gather(flat)
-        pos = torch.addcmul(cell[:, 0:2], frac, cell[:, 2:4]).reshape(*s_m.shape, 2)
-        vel = (cell[:, 4:6] * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
-        return pos, vel
+        rel = s_m.numpy() - self._lo.reshape(s, *([1] * len(lead)))
+        rel /= TABLE_STEP_M
+        np.clip(rel, 0.0, g - 1.001, out=rel)
+        rel = rel.reshape(s, -1)
+        i0 = np.floor(rel)
+        frac = torch.from_numpy(np.subtract(rel, i0, out=rel).reshape(-1))
+        flat = i0.astype(np.intp)
+        flat += g * np.arange(s)[:, None]
+        cell = self.gather(flat.reshape(-1))
+        e = cell.shape[0]
+        pos = torch.empty(2, e)
+        vel = torch.empty(2, e)
+        speed = v_mps.reshape(-1)
+        torch.addcmul(cell[:, 0], frac, cell[:, 2], out=pos[0])
+        torch.addcmul(cell[:, 1], frac, cell[:, 3], out=pos[1])
+        torch.mul(cell[:, 4], speed, out=vel[0])
+        torch.mul(cell[:, 5], speed, out=vel[1])
+        shape = (2, *s_m.shape)
+        order = (*range(1, len(shape)), 0)
+        return pos.view(shape).permute(order), vel.view(shape).permute(order)
 
 
 def longitudinal_rollout(
@@ -239,30 +259,10 @@ class RoutePlanner:
         `direction`: the reference's directions (`planning.tracking.reference_directions`),
         computed here when not given.
         """
-        cfg = self.config
-        dt = cfg.cem.dt_s
-        k = accel.shape[1]
-        s, v, a_eff = longitudinal_rollout(
-            inputs.s0_m[:, None].expand(-1, k),
-            inputs.v0_mps[:, None].expand(-1, k),
-            accel,
-            dt,
-            cfg.max_speed_mps,
-        )
-        pos, vel = inputs.paths.evaluate(s, v)  # (S, K, T, 2)
         if direction is None:
-            direction = reference_directions(reference_m, dt)
-        total = tracking_cost_along(
-            pos,
-            reference_m.unsqueeze(1),
-            direction.unsqueeze(1),
-            cfg.cem.tracking_weight_longitudinal,
-            cfg.cem.tracking_weight_lateral,
-        )
-        prev_a = torch.cat([inputs.a0_mps2[:, None, None].expand(-1, k, 1), a_eff[..., :-1]], -1)
-        jerk = (a_eff - prev_a) / dt
-        total = total + cfg.accel_weight * a_eff.square().mean(-1)
-        total = total + cfg.jerk_weight * jerk.square().mean(-1)
+            direction = reference_directions(reference_m, self.config.cem.dt_s)
+        total, pos, vel = self.route_terms(inputs, accel, reference_m, direction)
+        cfg = self.config
         if kind is PlannerKind.REFERENCE:
             return total
         agents, agents_vel, n = [], [], 0
@@ -292,6 +292,46 @@ class RoutePlanner:
             other = (costs[..., n:] * inputs.others_valid[:, None].float()).sum(-1)
             total = total + cfg.ttc_weight * other
         return total
+
+    def route_terms(
+        self, inputs: PlanInputs, accel: Tensor, reference_m: Tensor, direction: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """Tracking + comfort (S, K) of accelerations (S, K, T), positions, velocities (S, K, T, 2).
+
+        `longitudinal_rollout`, `PathTables.evaluate`, `tracking_cost_along` and the comfort
+        terms with the same float32 operations in the same order, most of them in place
+        (where the plain expressions allocate a tensor per step), and per component: the
+        same values (tested).
+        """
+        cfg = self.config
+        dt = cfg.cem.dt_s
+        v0 = inputs.v0_mps[:, None, None]
+        # rollout: v = clamp(v0 + dt cumsum(a)), s = s0 + dt cumsum(v), a_eff = dv / dt
+        v = torch.cumsum(accel, -1).mul_(dt).add_(v0).clamp_(0.0, cfg.max_speed_mps)
+        s = torch.cumsum(v, -1).mul_(dt).add_(inputs.s0_m[:, None, None])
+        a_eff = torch.empty_like(v)
+        torch.sub(v[..., :1], v0, out=a_eff[..., :1])
+        torch.sub(v[..., 1:], v[..., :-1], out=a_eff[..., 1:])
+        a_eff.div_(dt)
+        pos, vel = inputs.paths.evaluate(s, v)
+        # tracking (planning.tracking.tracking_cost_along), per component
+        r, d = reference_m[:, None], direction[:, None]
+        ex = torch.sub(pos[..., 0], r[..., 0])
+        ey = torch.sub(pos[..., 1], r[..., 1])
+        dx, dy = d[..., 0], d[..., 1]
+        lon = torch.mul(ex, dx).add_(torch.mul(ey, dy, out=s))
+        lat = torch.mul(ey, dx, out=ey).sub_(ex.mul_(dy))
+        per_step = lon.square_().mul_(cfg.cem.tracking_weight_longitudinal)
+        per_step.add_(lat.square_().mul_(cfg.cem.tracking_weight_lateral))
+        total = per_step.mean(-1)
+        # comfort: mean squared acceleration and jerk
+        jerk = v
+        torch.sub(a_eff[..., :1], inputs.a0_mps2[:, None, None], out=jerk[..., :1])
+        torch.sub(a_eff[..., 1:], a_eff[..., :-1], out=jerk[..., 1:])
+        jerk.div_(dt)
+        total = total + cfg.accel_weight * a_eff.square_().mean(-1)
+        total = total + cfg.jerk_weight * jerk.square_().mean(-1)
+        return total, pos, vel
 
     def ttc_costs(self, pos: Tensor, vel: Tensor, agent: Tensor, agent_vel: Tensor) -> Tensor:
         """(S, K, N) TTC costs of candidates (S, K, T, 2) against agents (S, N, T, 2).

@@ -190,3 +190,122 @@ def test_the_episodes_csv_reads_back_for_pairing_across_runs(tmp_path) -> None: 
     bad.write_text("a,b\n1,2\n")
     with pytest.raises(ScenesSourceError, match="bad.csv"):
         read_episodes_csv(bad)
+
+
+# The plain computations the planner's faster paths must reproduce bit for bit.
+
+
+def _plain_evaluate(tables: PathTables, s_m: torch.Tensor, v_mps: torch.Tensor):  # type: ignore[no-untyped-def]
+    s, g = s_m.shape[0], tables.xy_m.shape[1]
+    lead = s_m.shape[1:]
+    rel = (s_m - tables.s_lo_m.view(s, *([1] * len(lead)))) / planner_mod.TABLE_STEP_M
+    rel = rel.clamp(0.0, g - 1.001).reshape(s, -1)
+    i0 = rel.floor()
+    frac = (rel - i0).reshape(-1, 1)
+    flat = (i0.long() + g * torch.arange(s).unsqueeze(-1)).reshape(-1)
+    cell = tables.cells.reshape(-1, planner_mod.CELL_FLOATS)[flat]
+    pos = torch.addcmul(cell[:, 0:2], frac, cell[:, 2:4]).reshape(*s_m.shape, 2)
+    vel = (cell[:, 4:6] * v_mps.reshape(-1, 1)).reshape(*s_m.shape, 2)
+    return pos, vel
+
+
+def _plain_route_terms(planner: RoutePlanner, inp: PlanInputs, accel: torch.Tensor,
+                       ref: torch.Tensor, direction: torch.Tensor):  # type: ignore[no-untyped-def]  # fmt: skip
+    cfg = planner.config
+    dt, k = cfg.cem.dt_s, accel.shape[1]
+    s, v, a_eff = planner_mod.longitudinal_rollout(
+        inp.s0_m[:, None].expand(-1, k), inp.v0_mps[:, None].expand(-1, k), accel, dt,
+        cfg.max_speed_mps,
+    )  # fmt: skip
+    pos, vel = _plain_evaluate(inp.paths, s, v)
+    total = tracking_cost_along(pos, ref.unsqueeze(1), direction.unsqueeze(1),
+                                cfg.cem.tracking_weight_longitudinal,
+                                cfg.cem.tracking_weight_lateral)  # fmt: skip
+    prev_a = torch.cat([inp.a0_mps2[:, None, None].expand(-1, k, 1), a_eff[..., :-1]], -1)
+    jerk = (a_eff - prev_a) / dt
+    total = total + cfg.accel_weight * a_eff.square().mean(-1)
+    total = total + cfg.jerk_weight * jerk.square().mean(-1)
+    return total, pos, vel
+
+
+def _curvy_inputs(s_n: int, seed: int) -> PlanInputs:
+    rng = np.random.default_rng(seed)
+    paths = []
+    for _ in range(s_n):
+        u = np.linspace(0, 1, 40)
+        pts = np.stack([150 * u + rng.normal(0, 0.3, 40).cumsum(),
+                        rng.uniform(-20, 20) * np.sin(rng.uniform(1, 4) * u)], -1)  # fmt: skip
+        paths.append(SynthPath.from_points(pts))
+    s0 = rng.uniform(0, 40, s_n)
+    tables = PathTables.of(paths, s0, 60.0)  # short tables: long plans run off their end
+    g = torch.Generator().manual_seed(seed)
+    v0, a0 = 12 * torch.rand(s_n, generator=g), torch.randn(s_n, generator=g)
+    v_ref = 3 + 10 * torch.rand(s_n, generator=g)
+    return PlanInputs(tables, torch.from_numpy(s0).float(), v0, a0, v_ref)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_path_lookup_gives_the_plain_lookups_values(seed: int) -> None:
+    inp = _curvy_inputs(5, seed)
+    g = torch.Generator().manual_seed(seed)
+    # arc lengths behind, on and past the table (clamped), speeds of any size
+    s = inp.s0_m[:, None, None] - 10 + 90 * torch.rand(5, 7, 80, generator=g)
+    v = 25 * torch.rand(5, 7, 80, generator=g)
+    pos, vel = inp.paths.evaluate(s, v)
+    want_pos, want_vel = _plain_evaluate(inp.paths, s, v)
+    assert pos.shape == want_pos.shape == (5, 7, 80, 2)
+    assert torch.equal(pos, want_pos) and torch.equal(vel, want_vel)
+    # and one step ahead of each ego, the layout the episode loop asks for
+    one = inp.paths.evaluate(inp.s0_m[:, None], inp.v0_mps[:, None])
+    plain = _plain_evaluate(inp.paths, inp.s0_m[:, None], inp.v0_mps[:, None])
+    assert torch.equal(one[0], plain[0]) and torch.equal(one[1], plain[1])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_route_terms_are_the_plain_rollout_lookup_tracking_and_comfort(seed: int) -> None:
+    inp = _curvy_inputs(4, seed)
+    planner = RoutePlanner()
+    g = torch.Generator().manual_seed(100 + seed)
+    # knots held over 5 steps and clamped, as the solve expands them; large values drive the
+    # speed into both of its bounds (0 and 20 m/s)
+    knots = 6 * torch.randn(4, 9, 16, generator=g)
+    accel = knots.repeat_interleave(5, dim=-1).clamp(-8.0, 4.0)
+    ref = planner.reference(inp)
+    direction = reference_directions(ref, 0.1)
+    total, pos, vel = planner.route_terms(inp, accel, ref, direction)
+    want_total, want_pos, want_vel = _plain_route_terms(planner, inp, accel, ref, direction)
+    assert torch.equal(pos, want_pos) and torch.equal(vel, want_vel)
+    assert torch.equal(total, want_total)
+    objective = planner.objective(inp, accel, PlannerKind.REFERENCE, None, ref, direction)
+    assert torch.equal(objective, want_total)
+
+
+def test_the_route_terms_of_a_constant_speed_on_a_straight_road_by_hand() -> None:
+    # along x at the desired speed from the reference's start: no tracking error, no
+    # acceleration, no jerk (a0 = 0): every term is zero
+    path = SynthPath.from_points(np.stack([np.linspace(0, 300, 31), np.zeros(31)], -1))
+    tables = PathTables.of([path], np.array([20.0]), 200.0)
+    inp = PlanInputs(tables, torch.tensor([20.0]), torch.tensor([10.0]), torch.zeros(1),
+                     torch.tensor([10.0]))  # fmt: skip
+    planner = RoutePlanner()
+    ref = planner.reference(inp)
+    total, pos, vel = planner.route_terms(inp, torch.zeros(1, 2, 80), ref,
+                                          reference_directions(ref, 0.1))  # fmt: skip
+    torch.testing.assert_close(pos[0, 0, :, 0], 20.0 + torch.arange(1, 81) * 1.0)
+    torch.testing.assert_close(vel[0, 1], torch.tensor([10.0, 0.0]).expand(80, 2))
+    assert total.shape == (1, 2)
+    torch.testing.assert_close(total, torch.zeros(1, 2), atol=1e-9, rtol=0)
+    # one knot of +2 m/s^2 for 0.5 s from rest at a0 = 0: mean a^2 = 4 * 5 / 80, mean jerk^2
+    # = (2 / 0.1)^2 * 2 / 80 (on, then off), the weights 1e-2 and 1e-3
+    inp.v0_mps = torch.tensor([0.0])
+    accel = torch.zeros(1, 1, 80)
+    accel[..., :5] = 2.0
+    direction = reference_directions(ref, 0.1)
+    total, pos, _ = planner.route_terms(inp, accel, ref, direction)
+    plain, _, _ = _plain_route_terms(planner, inp, accel, ref, direction)
+    assert torch.equal(total, plain)
+    comfort = 1e-2 * 4 * 5 / 80 + 1e-3 * 400 * 2 / 80
+    # falling behind the reference: 1e-2 x the mean squared gap along x (no lateral error)
+    gap = (pos[0, 0, :, 0] - ref[0, :, 0]).double()
+    tracking = 1e-2 * float(gap.square().mean())
+    assert float(total) == pytest.approx(tracking + comfort, rel=1e-5)
