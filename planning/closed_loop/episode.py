@@ -233,22 +233,26 @@ def _others_cv(
     for k, sc in enumerate(scenes):
         plan = sc.plan
         roll = world.scene_rollout(k, t - 1, t + 1)
-        xy, _ = poses(plan, roll)
-        now, prev = xy[0, :, 1], xy[0, :, 0]
-        v = (now - prev) / DT_S
-        d = np.linalg.norm(now - now[plan.ego], axis=-1)
-        cand = []
+        # positions of the ego and of the agents that may count (valid now, on their path):
+        # the same per-agent values as poses() of every agent
+        idx = [plan.ego]
         for i, a in enumerate(plan.agents):
             if i in (plan.ego, plan.predicted):
                 continue
             s = roll.s_m[0, i, 1]
-            if not (a.valid[0] <= t < a.valid[1]) or s < -1.0 or s > a.path.length_m + 1.0:
-                continue
-            if d[i] <= cfg.others_radius_m:
-                cand.append((d[i], i))
+            if a.valid[0] <= t < a.valid[1] and not (s < -1.0 or s > a.path.length_m + 1.0):
+                idx.append(i)
+        if len(idx) == 1:
+            continue
+        xy, _ = poses(plan, roll, idx)
+        now, prev = xy[0, :, 1], xy[0, :, 0]
+        v = (now - prev) / DT_S
+        d = np.linalg.norm(now - now[0], axis=-1)
+        cand = [(d[j], i) for j, i in enumerate(idx) if j > 0 and d[j] <= cfg.others_radius_m]
         for j, (_, i) in enumerate(sorted(cand)[:m]):
-            pos[k, j] = now[i] + v[i] * horizon[:, None]
-            vel[k, j] = v[i]
+            r = idx.index(i)
+            pos[k, j] = now[r] + v[r] * horizon[:, None]
+            vel[k, j] = v[r]
             valid[k, j] = True
     return torch.from_numpy(pos).float(), torch.from_numpy(vel).float(), torch.from_numpy(valid)
 

@@ -139,9 +139,10 @@ class LearnedForecasts:
         if batch is None:
             return out
         fc = self.forecaster
-        tb = batch.to(fc.device)
-        ctx = fc.encode(tb)
-        samples = fc.sample(ctx, tb, n_samples, sigma=self.sigma, generator=generator)
+        with torch.inference_mode():  # no autograd bookkeeping at all (the same values)
+            tb = batch.to(fc.device)
+            ctx = fc.encode(tb)
+            samples = fc.sample(ctx, tb, n_samples, sigma=self.sigma, generator=generator)
         world = batch.to_world(samples.float().cpu().numpy().astype(np.float64))  # row 0's
         for k, j in enumerate(kept):
             out[j] = world_to_layout(view.scenes[j].placement, world[k])[:, :steps]

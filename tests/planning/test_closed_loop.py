@@ -294,3 +294,55 @@ def test_a_pair_out_of_sensor_range_gives_no_sample_and_no_crash() -> None:
     assert kept == [1]
     assert batch is not None and len(batch) == 1
     assert batch.scenario_id == [scenes[1].scenario_id]
+
+
+def _plain_others(scenes, world, cfg, steps):  # type: ignore[no-untyped-def]
+    """The neighbours by poses() of every agent (what `_others_cv` must reproduce)."""
+    from synth.scene import poses
+
+    m, t = cfg.max_others, world.t
+    pos = np.zeros((len(scenes), m, steps, 2))
+    vel = np.zeros((len(scenes), m, steps, 2))
+    valid = np.zeros((len(scenes), m), dtype=bool)
+    horizon = DT_S * np.arange(1, steps + 1)
+    for k, sc in enumerate(scenes):
+        plan = sc.plan
+        roll = world.scene_rollout(k, t - 1, t + 1)
+        xy, _ = poses(plan, roll)
+        now = xy[0, :, 1]
+        v = (now - xy[0, :, 0]) / DT_S
+        d = np.linalg.norm(now - now[plan.ego], axis=-1)
+        cand = []
+        for i, a in enumerate(plan.agents):
+            s = roll.s_m[0, i, 1]
+            if i in (plan.ego, plan.predicted) or not (a.valid[0] <= t < a.valid[1]):
+                continue
+            if not (s < -1.0 or s > a.path.length_m + 1.0) and d[i] <= cfg.others_radius_m:
+                cand.append((d[i], i))
+        for j, (_, i) in enumerate(sorted(cand)[:m]):
+            pos[k, j], vel[k, j], valid[k, j] = now[i] + v[i] * horizon[:, None], v[i], True
+    return pos, vel, valid
+
+
+@pytest.mark.parametrize("max_others", [1, 2, 4])
+def test_the_neighbours_are_those_of_every_agents_poses(max_others: int) -> None:
+    from planning.closed_loop.episode import _others_cv
+
+    scenes = load_episode_scenes(0, range(10), list(FAMILIES))
+    world = ReactiveScenes([s.plan for s in scenes], [s.streams for s in scenes], CURRENT + 81)
+    world.run_past()
+    world.decide(None)
+    cfg = RoutePlannerConfig(max_others=max_others)
+    ego = world.ego_g
+    seen = 0
+    for step in range(60):
+        if step % 10 == 0:
+            got = _others_cv(scenes, world, cfg, 80)
+            assert got is not None
+            want = _plain_others(scenes, world, cfg, 80)
+            for a, b in zip(got, want, strict=True):
+                assert torch.equal(a, torch.from_numpy(b).to(a.dtype))
+            seen += int(got[2].sum())
+        s, v = world.history.s_m[0, ego, world.t], world.history.v_mps[0, ego, world.t]
+        world.step(s + v * DT_S, v, np.zeros(len(scenes)))
+    assert seen > 0  # some neighbours were costed
