@@ -34,7 +34,7 @@ from planning.tracking import reference_directions
 from riskcore.cost import TTCCostConfig, reduce_over_time, ttc_cost_per_step
 from synth.paths import Path
 
-CHUNK_ELEMENTS: int = 48_000
+CHUNK_ELEMENTS: int = 96_000
 """Candidate x agent x step elements of one TTC pass (see `RoutePlanner.ttc_costs`)."""
 TABLE_STEP_M: float = 0.5
 """Spacing of the path tables the candidates are evaluated on."""
@@ -339,7 +339,11 @@ class RoutePlanner:
         Computed a few scenes, or a few agents of one scene, at a time (about CHUNK_ELEMENTS
         candidate x agent x step elements): the per-step temporaries of a chunk stay in the
         core's cache, which measured about 2x faster than a whole scene's 16 forecasts in
-        one pass on this CPU (and 1.7x faster than one (S, K, N, T) pass).
+        one pass on this CPU (and 1.7x faster than one (S, K, N, T) pass). With the
+        candidates' x and y blocks contiguous (`PathTables.evaluate`), 96 000 elements
+        measured 10-15% faster than 48 000 for one forecast and two neighbours (four scenes a
+        pass) and 5-10% for 16 forecasts; 144 000 was slower for both. The chunks change the
+        time only: the costs are the same, bit for bit, whatever the chunk (tested).
         """
         s, k, n, t = pos.shape[0], pos.shape[1], agent.shape[1], pos.shape[2]
         per_agent = max(k * t, 1)

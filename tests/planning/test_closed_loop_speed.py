@@ -44,7 +44,7 @@ def test_the_path_lookup_interpolates_a_straight_road_exactly() -> None:
     torch.testing.assert_close(vel, torch.stack([v, torch.zeros_like(v)], -1))
 
 
-@pytest.mark.parametrize("chunk", [1, 8_000, 48_000, 10**9])
+@pytest.mark.parametrize("chunk", [1, 8_000, 48_000, 96_000, 10**9])
 def test_chunked_ttc_costs_equal_one_pass_of_the_risk_core(
     chunk: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
