@@ -5,11 +5,13 @@
 
 Runs the first --episodes scenes under one row (default RAP @1, shifted) for --steps steps,
 timing the parts of the forecast (the scene so far written as a scenario, the sample builder,
-the shard layout, the network) per scene and replanning step; then takes one of its solves'
-inputs and times each term of the planner's objective on --candidates random candidate plans
-of every scene (the rollout, the path lookup, tracking, the TTC terms of the forecasts and
-neighbours), per 20-scene CEM iteration. One torch thread; the machine's load is printed,
-times move with it.
+the shard layout, the network) and of the step's other inputs (the path tables, the
+neighbours) per scene and replanning step; then takes one of its solves' inputs and times each
+term of the planner's objective on 100 random candidate plans of every scene (the rollout, the
+path lookup, tracking, the rollout to tracking and comfort together as the planner computes
+them, the TTC terms of the forecasts and neighbours), per 20-scene CEM iteration, each the
+fastest of --repeats (the least disturbed by other jobs). One torch thread; the machine's load
+is printed, times move with it.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=20)
     args = parser.parse_args()
 
+    import planning.closed_loop.episode as episode_mod
     import planning.closed_loop.forecast as fc_mod
     import planning.closed_loop.planner as planner_mod
     import planning.closed_loop.scenes as scenes_mod
@@ -63,6 +66,9 @@ def main() -> None:
     timed(scenes_mod, "build_samples", "sample builder")
     timed(scenes_mod, "_as_shard_batch", "shard layout")
     timed(fc_mod.LearnedForecasts, "forecasts", "forecast, all")
+    timed(episode_mod.PathTables, "of", "path tables")
+    timed(episode_mod, "_others_cv", "neighbours")
+    timed(planner_mod.RoutePlanner, "solve", "solve")
     solve = planner_mod.RoutePlanner.solve
 
     def capture(self: Any, inputs: Any, *a: Any, **k: Any) -> Any:
@@ -94,10 +100,12 @@ def main() -> None:
 
     def clock(name: str, fn: Callable[[], Any]) -> Any:
         out = fn()
-        start = time.perf_counter()
+        best = float("inf")
         for _ in range(args.repeats):
+            start = time.perf_counter()
             out = fn()
-        print(f"  {name:<18} {1e3 * (time.perf_counter() - start) / args.repeats:.2f} ms")
+            best = min(best, time.perf_counter() - start)
+        print(f"  {name:<18} {1e3 * best:.2f} ms")
         return out
 
     print(f"objective terms per CEM iteration of {s_n} scenes x {k} candidates:")
@@ -107,6 +115,8 @@ def main() -> None:
     pos, vel = clock("path lookup", lambda: inputs.paths.evaluate(s, v))
     clock("tracking", lambda: tracking_cost_along(
         pos, reference.unsqueeze(1), direction.unsqueeze(1), 1e-2, 1.0))  # fmt: skip
+    if hasattr(planner, "route_terms"):
+        clock("route terms", lambda: planner.route_terms(inputs, accel, reference, direction))
     agents = [t for t in (inputs.forecasts_m, inputs.others_m) if t is not None]
     agents_v = [t for t in (inputs.forecast_vel_mps, inputs.others_vel_mps) if t is not None]
     if agents:
