@@ -167,6 +167,7 @@ class PathTables:
         (2, S, ..., T) block per output, x then y: each component is contiguous, which the
         TTC kernel and the tracking term read one at a time.
         """
+        s_m, v_mps = s_m.detach().float(), v_mps.detach().float()  # the tables' float32
         s, g = s_m.shape[0], self.xy_m.shape[1]
         lead = s_m.shape[1:]
         rel = s_m.numpy() - self._lo.reshape(s, *([1] * len(lead)))
