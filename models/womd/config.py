@@ -67,10 +67,14 @@ class DecoderOutput(str, enum.Enum):
     current position and velocity, so every forecast starts where and as fast as the agent
     is; forecasts are smooth and the velocities the TTC cost needs are consistent with the
     positions. POSITION: positions directly (each step its own output, frame metres / scale).
+    LANE: accelerations along and across a candidate lane path chosen per latent sample among
+    the map's lanes and the straight line (`models.womd.lane_paths`), integrated from the
+    agent's current state in that path's frame, so that a forecast follows the lane it picks.
     """
 
     ACCELERATION = "acceleration"
     POSITION = "position"
+    LANE = "lane"
 
 
 def _positive(name: str, value: Any) -> None:
@@ -123,6 +127,10 @@ class WomdModelConfig:
             turns [scene encoding, z] into all 80 x 2 outputs, so its width bounds how much
             of a scene's future it can express.
         decoder_layers: hidden layers of the decoder MLP; None = ``mlp_layers``.
+        lane_candidates: with the lane decoder, the nearest lane chunks whose paths are
+            candidates (besides the straight line); ignored by the other decoders.
+        lane_max_offset_m: with the lane decoder, the largest lateral offset (metres) of the
+            agent from a usable candidate path.
     """
 
     width: int = 128
@@ -145,6 +153,8 @@ class WomdModelConfig:
     components: int = 1
     decoder_hidden: int | None = None
     decoder_layers: int | None = None
+    lane_candidates: int = 16
+    lane_max_offset_m: float = 6.0
 
     def __post_init__(self) -> None:
         from models.latent.mixture import check_components
@@ -161,8 +171,14 @@ class WomdModelConfig:
             raise ValueError(f"model.max_agents must be >= 2 (predicted + ego), "
                              f"got {self.max_agents!r}")
         _choice("model.decoder_output", self.decoder_output, DecoderOutput)
+        _positive_int("model.lane_candidates", self.lane_candidates)
+        if isinstance(self.lane_max_offset_m, bool) or not isinstance(
+                self.lane_max_offset_m, (int, float)) or not math.isfinite(
+                self.lane_max_offset_m):
+            raise ValueError(f"model.lane_max_offset_m must be a finite number > 0, "
+                             f"got {self.lane_max_offset_m!r}")
         for name in ("position_scale_m", "velocity_scale_mps", "size_scale_m",
-                     "accel_scale_mps2"):
+                     "accel_scale_mps2", "lane_max_offset_m"):
             _positive(f"model.{name}", getattr(self, name))
         if not self.min_logvar < self.max_logvar:
             raise ValueError(f"model.min_logvar must be < model.max_logvar, got "
@@ -221,6 +237,9 @@ class WomdCVAETrainConfig:
             scored against the recorded future by a proper scoring rule, so the prior and
             the decoder are trained on what a forecast samples (WomdCVAE.elbo_loss).
         energy_samples: prior draws per scene for that term (per component for a mixture).
+        lane_choice_weight: with the lane decoder, weight of the cross-entropy of the lane
+            choice (given the posterior latent) against the candidate that fits the recorded
+            future best (WomdCVAE.elbo_loss); ignored by the other decoders.
     """
 
     epochs: int = 200
@@ -240,8 +259,13 @@ class WomdCVAETrainConfig:
     selection: str = "min_fde"
     energy_weight: float = 0.0
     energy_samples: int = 8
+    lane_choice_weight: float = 1.0
 
     def __post_init__(self) -> None:
+        _positive("cvae.lane_choice_weight", self.lane_choice_weight)
+        if not math.isfinite(self.lane_choice_weight):
+            raise ValueError(f"cvae.lane_choice_weight must be finite, "
+                             f"got {self.lane_choice_weight!r}")
         _choice("cvae.selection", self.selection, CVAESelection)
         if isinstance(self.energy_weight, bool) or not isinstance(
                 self.energy_weight, (int, float)) or not self.energy_weight >= 0 \

@@ -7,6 +7,8 @@ so S samples cost one scene-encoder pass plus one decoder pass over B x S rows.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
@@ -23,6 +25,7 @@ from models.latent.networks import MLP, GaussianEncoder, MixtureEncoder
 from models.womd.config import DT_S, FUTURE_STEPS, DecoderOutput, WomdModelConfig
 from models.womd.encoders import SceneEncoder, SceneEncoding
 from models.womd.features import FUTURE_FEATURES, future_features, row_future, scene_inputs
+from models.womd.lane_paths import LANE_FEATURES, batch_lane_paths, lane_targets, path_to_xy
 from preprocess.data.loader import PREDICTED_ROW, TorchSampleBatch
 
 
@@ -52,8 +55,14 @@ class WomdCVAE(nn.Module):
             self.prior_encoder = GaussianEncoder(3 * d, config.latent_dim, h, n, *bounds)
             self.posterior_encoder = GaussianEncoder(4 * d, config.latent_dim, h, n, *bounds)
         self.future_encoder = MLP(FUTURE_STEPS * FUTURE_FEATURES, d, h, n)
-        self.decoder = MLP(3 * d + self.latent_size, FUTURE_STEPS * 2,
+        self.is_lane = DecoderOutput(config.decoder_output) is DecoderOutput.LANE
+        lane_in = d if self.is_lane else 0
+        self.decoder = MLP(3 * d + self.latent_size + lane_in, FUTURE_STEPS * 2,
                            config.decoder_hidden or h, config.decoder_layers or n)
+        if self.is_lane:
+            # The lane choice: a query from [scene, z] against each candidate's embedding.
+            self.lane_encoder = MLP(LANE_FEATURES, d, h, n)
+            self.lane_query = MLP(3 * d + self.latent_size, d, h, n)
 
     @property
     def latent_size(self) -> int:
@@ -71,12 +80,22 @@ class WomdCVAE(nn.Module):
             "posterior_encoder": nn.ModuleList([self.future_encoder, self.posterior_encoder]),
             "decoder": self.decoder,
         }
+        if self.is_lane:
+            parts["lane_choice"] = nn.ModuleList([self.lane_encoder, self.lane_query])
         return {name: sum(p.numel() for p in m.parameters()) for name, m in parts.items()}
 
     # -- encoders -------------------------------------------------------------------------
     def encode(self, batch: TorchSampleBatch) -> SceneEncoding:
-        """Encode the scenes of a batch once (everything the samples share)."""
-        return self.scene_encoder(scene_inputs(batch, self.config))
+        """Encode the scenes of a batch once (everything the samples share).
+
+        With the lane decoder the encoding also carries the scenes' candidate lane paths.
+        """
+        encoding: SceneEncoding = self.scene_encoder(scene_inputs(batch, self.config))
+        if self.is_lane:
+            cfg = self.config
+            encoding.lanes = batch_lane_paths(batch, cfg.max_map_chunks, cfg.lane_candidates,
+                                              cfg.lane_max_offset_m, cfg.position_scale_m)
+        return encoding
 
     def prior(self, encoding: SceneEncoding) -> LatentDist:
         """Inferred prior q_phi1(z | x): mu, logvar (B, D), or a GaussianMixture."""
@@ -90,12 +109,36 @@ class WomdCVAE(nn.Module):
         return self.posterior_encoder(torch.cat([encoding.features, encoded], dim=-1))
 
     # -- decoder --------------------------------------------------------------------------
-    def decode(self, encoding: SceneEncoding, z: Tensor) -> Tensor:
+    def lane_logits(self, encoding: SceneEncoding, z: Tensor) -> tuple[Tensor, Tensor]:
+        """Return the lane decoder's choice for latents z (B, S, D).
+
+        Returns (B, S, C) logits (-inf on unusable candidates) and the (B, C, d) candidate
+        embeddings.
+        """
+        if not self.is_lane:
+            raise ValueError("lane_logits: this CVAE has no lane decoder")
+        lanes = encoding.lanes
+        if lanes is None:
+            raise ValueError("decode: the lane decoder needs the encoding's lane paths "
+                             "(WomdCVAE.encode builds them)")
+        batch, n_samples, _ = z.shape
+        features = encoding.features.unsqueeze(1).expand(batch, n_samples, -1)
+        emb = self.lane_encoder(lanes.features.to(features.dtype))
+        query = self.lane_query(torch.cat([features, z.to(features.dtype)], dim=-1))
+        logits = torch.einsum("bsd,bcd->bsc", query.float(), emb.float())
+        logits = logits / math.sqrt(emb.shape[-1])
+        return logits.masked_fill(~lanes.valid.unsqueeze(1), -torch.inf), emb
+
+    def decode(self, encoding: SceneEncoding, z: Tensor, lane_choice: Tensor | None = None
+               ) -> Tensor:
         """Decode latent samples.
 
         Args:
             encoding: the scenes (batch B).
             z: (B, S, D) latent samples.
+            lane_choice: with the lane decoder, (B, S) candidate per sample (training decodes
+                the posterior's samples on the recorded future's lane); None: the choice of
+                largest logit, a function of z, so every sample's randomness is its latent.
 
         Returns:
             (B, S, 80, 2) future positions of the predicted agent, frame metres.
@@ -105,6 +148,8 @@ class WomdCVAE(nn.Module):
             raise ValueError(f"decode: latents of size {size}, this CVAE takes "
                              f"{self.latent_size}")
         features = encoding.features.unsqueeze(1).expand(batch, n_samples, -1)
+        if self.is_lane:
+            return self._decode_lane(encoding, z, features, lane_choice)
         out = self.decoder(torch.cat([features, z.to(features.dtype)], dim=-1))
         out = out.view(batch, n_samples, FUTURE_STEPS, 2)
         mode = DecoderOutput(self.config.decoder_output)
@@ -119,6 +164,38 @@ class WomdCVAE(nn.Module):
         else:  # pragma: no cover - exhaustive
             raise ValueError(f"model.decoder_output: unknown mode {mode!r}")
 
+    def _decode_lane(self, encoding: SceneEncoding, z: Tensor, features: Tensor,
+                     lane_choice: Tensor | None) -> Tensor:
+        """Decode on the chosen paths.
+
+        Accelerations along (s) and across (d) the chosen path, integrated from the agent's
+        current state in that path's frame (semi-implicit Euler, as the default decoder).
+        """
+        logits, emb = self.lane_logits(encoding, z)
+        batch, n_samples, _ = z.shape
+        if lane_choice is None:
+            choice = logits.argmax(-1)
+        else:
+            if lane_choice.shape != (batch, n_samples):
+                raise ValueError(f"decode: lane_choice of shape {tuple(lane_choice.shape)}, "
+                                 f"expected {(batch, n_samples)}")
+            choice = lane_choice.long()
+        chosen = torch.gather(emb, 1, choice.unsqueeze(-1).expand(-1, -1, emb.shape[-1]))
+        out = self.decoder(torch.cat([features, z.to(features.dtype), chosen], dim=-1))
+        accel = out.view(batch, n_samples, FUTURE_STEPS, 2).float() * self.config.accel_scale_mps2
+        assert encoding.lanes is not None
+        path = encoding.lanes.take(choice)
+        _, tangent = path_to_xy(path.points, path.arc, path.count, path.s0.unsqueeze(-1),
+                                torch.zeros_like(path.s0).unsqueeze(-1))
+        tangent = tangent[..., 0, :]  # (B, S, 2)
+        normal = torch.stack([-tangent[..., 1], tangent[..., 0]], dim=-1)
+        vel = encoding.current_vel_mps.float().unsqueeze(1)
+        v0 = torch.stack([(vel * tangent).sum(-1), (vel * normal).sum(-1)], dim=-1)
+        v = v0.unsqueeze(2) + DT_S * torch.cumsum(accel, 2)
+        sd = torch.stack([path.s0, path.d0], -1).unsqueeze(2) + DT_S * torch.cumsum(v, 2)
+        xy, _ = path_to_xy(path.points, path.arc, path.count, sd[..., 0], sd[..., 1])
+        return xy
+
     # -- training objective ---------------------------------------------------------------
     def elbo_loss(
         self,
@@ -129,6 +206,7 @@ class WomdCVAE(nn.Module):
         log_noise_m: Tensor | None = None,
         energy_weight: float = 0.0,
         energy_samples: int = 8,
+        lane_choice_weight: float = 1.0,
     ) -> tuple[Tensor, dict[str, Tensor]]:
         """Negative ELBO with the KL to the inferred prior (paper eq. 2) and free bits.
 
@@ -166,10 +244,18 @@ class WomdCVAE(nn.Module):
             log_noise_m: learned log noise scale, or None for the reference's form.
             energy_weight: weight of the prior-sample energy score (0: the paper's loss).
             energy_samples: prior draws per scene (per component for a mixture), >= 2.
+            lane_choice_weight: with the lane decoder, weight of the choice's cross-entropy.
+
+        Lane decoder: the posterior's samples are decoded on the candidate that fits the
+        recorded future best (``models.womd.lane_paths.lane_targets``), and the loss gains
+        ``lane_choice_weight`` times the cross-entropy of the choice given the posterior
+        latent against that candidate (weighted by q(c | x, y) for a mixture), so the latent
+        learns which lane the agent takes and prior samples choose among the lanes.
 
         Returns:
             The scalar loss and detached scalars ``recon_m2``, ``kl``, ``ade_m`` (and
-            ``noise_m`` with a learned noise, ``energy_m`` with the prior-sample term).
+            ``noise_m`` with a learned noise, ``energy_m`` with the prior-sample term,
+            ``lane_ce`` and ``lane_acc`` with the lane decoder).
         """
         encoding = self.encode(batch)
         prior = self.prior(encoding)
@@ -177,11 +263,19 @@ class WomdCVAE(nn.Module):
         future, valid = row_future(batch, PREDICTED_ROW)
         w = valid.float()
         count = w.sum(-1).clamp(min=1.0)
+        target: Tensor | None = None
+        if self.is_lane:
+            assert encoding.lanes is not None
+            target, target_set, has_target = lane_targets(encoding.lanes, future, valid)
+        lane_terms: tuple[Tensor, Tensor] | None = None
         if isinstance(post, GaussianMixture) and isinstance(prior, GaussianMixture):
             # Exact in the component: one posterior sample per component, weighted by
             # q(c | x, y); the KL of the joint (c, z) is exact (models.latent.mixture).
             z, weights = draw_per_component(post, 1, generator)
-            pred = self.decode(encoding, z).float()  # (B, K, 80, 2)
+            choice = None if target is None else target[:, None].expand(-1, z.shape[1])
+            pred = self.decode(encoding, z, choice).float()  # (B, K, 80, 2)
+            if target is not None:
+                lane_terms = self._lane_ce(encoding, z, target_set, weights.float())
             sq_k = ((pred - future.unsqueeze(1)) ** 2).sum(-1)  # (B, K, 80)
             wk = weights.float()
             sq = (wk.unsqueeze(-1) * sq_k).sum(1)
@@ -197,7 +291,11 @@ class WomdCVAE(nn.Module):
             mu_q, logvar_q = post
             prior_mu, prior_logvar = prior
             z = sample_diag_gaussian(mu_q, logvar_q, 1, generator)
-            pred = self.decode(encoding, z)[:, 0].float()
+            choice = None if target is None else target[:, None]
+            pred = self.decode(encoding, z, choice)[:, 0].float()
+            if target is not None:
+                lane_terms = self._lane_ce(encoding, z, target_set,
+                                           torch.ones_like(z[..., 0]))
             sq = ((pred - future) ** 2).sum(-1)
             ade = ((sq + 1e-12).sqrt() * w).sum(-1) / count
             kl_dim = kl_diag_gaussians(mu_q.float(), logvar_q.float(), prior_mu.float(),
@@ -215,12 +313,35 @@ class WomdCVAE(nn.Module):
                    + 2.0 * log_sigma * w.sum(-1))
             loss = (nll.mean() + kl_weight * kl_free) / FUTURE_STEPS
             parts["noise_m"] = log_sigma.detach().exp()
+        if lane_terms is not None:
+            ce, hit = lane_terms
+            has = has_target.float()
+            ce_mean = (ce * has).sum() / has.sum().clamp(min=1.0)
+            loss = loss + lane_choice_weight * ce_mean
+            parts["lane_ce"] = ce_mean.detach()
+            parts["lane_acc"] = ((hit * has).sum() / has.sum().clamp(min=1.0)).detach()
         if energy_weight > 0.0:
             score = self.prior_energy_score(encoding, prior, future, valid, energy_samples,
                                             generator)
             loss = loss + energy_weight * score.mean()
             parts["energy_m"] = score.mean().detach()
         return loss, parts
+
+    def _lane_ce(self, encoding: SceneEncoding, z: Tensor, target_set: Tensor,
+                 weights: Tensor) -> tuple[Tensor, Tensor]:
+        """Cross-entropy of the lane choice given latents z (B, S, D) against the target.
+
+        The target is a set (B, C) of equivalent candidates: the loss is -log of the choice's
+        probability summed over the set. Returns (B,) the cross-entropy and (B,) the share
+        of the choice's argmax inside the set, both weighted over S by ``weights`` (B, S)
+        summing to 1.
+        """
+        logits, _ = self.lane_logits(encoding, z)
+        logp = torch.log_softmax(logits, -1)
+        in_set = target_set.unsqueeze(1).expand_as(logp)
+        ce = -torch.logsumexp(logp.masked_fill(~in_set, -torch.inf), -1)
+        hit = torch.gather(in_set, -1, logits.argmax(-1, keepdim=True)).squeeze(-1).float()
+        return (weights * ce).sum(-1), (weights * hit).sum(-1).detach()
 
     def prior_energy_score(self, encoding: SceneEncoding, prior: LatentDist, future: Tensor,
                            valid: Tensor, n_samples: int,

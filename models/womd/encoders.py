@@ -10,7 +10,7 @@ encoder.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor, nn
@@ -24,6 +24,7 @@ from models.womd.features import (
     POINT_FEATURES,
     SceneInputs,
 )
+from models.womd.lane_paths import LanePaths
 
 
 @dataclass
@@ -36,22 +37,26 @@ class SceneEncoding:
         ego: (B, d) the ego's vector after both interactions (the biased encoder's input).
         current_pos_m: (B, 2) predicted agent's current position in the frame.
         current_vel_mps: (B, 2) its current velocity.
+        lanes: the candidate lane paths (the lane decoder only; None otherwise).
     """
 
     features: Tensor
     ego: Tensor
     current_pos_m: Tensor
     current_vel_mps: Tensor
+    lanes: LanePaths | None = field(default=None)
 
     def detach(self) -> SceneEncoding:
         """Return a copy with every tensor detached (the frozen CVAE's cache in biaser training)."""
         return SceneEncoding(self.features.detach(), self.ego.detach(),
-                             self.current_pos_m.detach(), self.current_vel_mps.detach())
+                             self.current_pos_m.detach(), self.current_vel_mps.detach(),
+                             None if self.lanes is None else self.lanes.detach())
 
     def index(self, rows: Tensor | slice) -> SceneEncoding:
         """Rows of the batch."""
         return SceneEncoding(self.features[rows], self.ego[rows], self.current_pos_m[rows],
-                             self.current_vel_mps[rows])
+                             self.current_vel_mps[rows],
+                             None if self.lanes is None else self.lanes.index(rows))
 
 
 class SetElementEncoder(nn.Module):

@@ -143,9 +143,10 @@ class ElboLoss(nn.Module):
 
     def __init__(self, cvae: WomdCVAE, kl_weight: float, free_bits: float,
                  noise: NoiseScale | None = None, energy_weight: float = 0.0,
-                 energy_samples: int = 8) -> None:
+                 energy_samples: int = 8, lane_choice_weight: float = 1.0) -> None:
         super().__init__()
         self.cvae = cvae
+        self.lane_choice_weight = lane_choice_weight
         self.kl_weight = kl_weight
         self.free_bits = free_bits
         self.noise = noise
@@ -157,7 +158,8 @@ class ElboLoss(nn.Module):
         """Loss and detached parts of one batch (see :meth:`WomdCVAE.elbo_loss`)."""
         log_noise = None if self.noise is None else self.noise.log_sigma
         return self.cvae.elbo_loss(batch, self.kl_weight, self.free_bits, generator, log_noise,
-                                   self.energy_weight, self.energy_samples)
+                                   self.energy_weight, self.energy_samples,
+                                   self.lane_choice_weight)
 
 
 def wrap_ddp(module: nn.Module, ctx: DistContext) -> nn.Module:
@@ -241,7 +243,8 @@ class WomdCVAETask:
             self.noise = NoiseScale(cfg.noise_init_m).to(ctx.device)
             self.modules["recon_noise"] = self.noise
         self.loss = wrap_ddp(ElboLoss(self.cvae, cfg.kl_weight, cfg.free_bits, self.noise,
-                                      cfg.energy_weight, cfg.energy_samples), ctx)
+                                      cfg.energy_weight, cfg.energy_samples,
+                                      cfg.lane_choice_weight), ctx)
         self._steps = train.steps_per_epoch()  # read per step by the lr schedule: cached
 
     def make_optimizer(self) -> torch.optim.Optimizer:
