@@ -17,7 +17,8 @@ agent's lane, every branch within the nearest chunks is a candidate even though 
 keeps one successor. Beyond its ends a path continues straight along its end segment.
 
 A candidate is usable when the agent lies within ``max_offset_m`` of it (laterally) and the
-path's direction there is within 60 degrees of the agent's heading.
+path's direction there is within 60 degrees of the agent's heading. A pedestrian keeps the
+straight line only (lanes are not its paths).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from torch import Tensor
 from models.womd.config import PAST_STEPS
 from preprocess.build.polylines import LANE_TYPES
 from preprocess.data.loader import PREDICTED_ROW, TorchSampleBatch
+from preprocess.womd.scenario import ObjectType
 
 JOIN_TOL_M: Final[float] = 1.0
 """Largest gap between one chunk's last point and the next chunk's first point of a path."""
@@ -239,6 +241,7 @@ def build_lane_paths(
     candidates: int,
     max_offset_m: float,
     position_scale_m: float,
+    lanes_allowed: Tensor | None = None,
 ) -> LanePaths:
     """Candidate paths of B scenes from their M map chunks (see the module docstring).
 
@@ -251,6 +254,8 @@ def build_lane_paths(
         candidates: C, lane chunks used (the nearest, i.e. the first lane chunks in order).
         max_offset_m: largest lateral offset of the agent from a usable path.
         position_scale_m: divides positions in the features.
+        lanes_allowed: (B,) bool, scenes whose agent may follow lanes (None: all); the others
+            keep the straight line only.
 
     Returns:
         LanePaths with C + 1 candidates (0: the straight line).
@@ -327,6 +332,8 @@ def build_lane_paths(
     aligned = (tangent0 * heading.unsqueeze(1)).sum(-1) > MIN_ALIGN_COS
     usable = torch.cat([torch.ones_like(cand_ok[:, :1]), cand_ok], 1)
     usable = usable & (all_count >= 2) & aligned & (d0.abs() <= max_offset_m)
+    if lanes_allowed is not None:
+        usable = usable & lanes_allowed.bool().unsqueeze(-1)
     usable[:, 0] = True
 
     offsets = torch.tensor(FEATURE_OFFSETS_M, device=device, dtype=dtype)
@@ -343,12 +350,17 @@ def build_lane_paths(
 
 def batch_lane_paths(batch: TorchSampleBatch, max_map_chunks: int, candidates: int,
                      max_offset_m: float, position_scale_m: float) -> LanePaths:
-    """:func:`build_lane_paths` of a loader batch (its first ``max_map_chunks`` chunks)."""
+    """:func:`build_lane_paths` of a loader batch (its first ``max_map_chunks`` chunks).
+
+    A predicted pedestrian keeps the straight line only.
+    """
     current = batch.agent_states[:, PREDICTED_ROW, PAST_STEPS - 1].float()
+    walker = batch.agent_types[:, PREDICTED_ROW].long() == int(ObjectType.PEDESTRIAN)
     return build_lane_paths(batch.map_points[:, :max_map_chunks].float(),
                             batch.map_valid[:, :max_map_chunks].bool(),
                             batch.map_types[:, :max_map_chunks].long(), current[:, 0:2],
-                            current[:, 2], candidates, max_offset_m, position_scale_m)
+                            current[:, 2], candidates, max_offset_m, position_scale_m,
+                            ~walker)
 
 
 def lane_targets(lanes: LanePaths, future: Tensor, valid: Tensor

@@ -178,6 +178,14 @@ def test_scene_without_lanes_keeps_the_line_only() -> None:
     assert lanes.valid[0].tolist() == [True] + [False] * 8
 
 
+def test_a_walker_keeps_the_line_only() -> None:
+    points, valid, types = _scene()
+    lanes = build_lane_paths(points, valid, types, torch.zeros(1, 2), torch.zeros(1), 8, 6.0,
+                             20.0, torch.tensor([False]))
+    assert lanes.valid[0].tolist() == [True] + [False] * 8
+    assert bool(_lanes(8).valid[0, 1:].any())  # the same scene for a vehicle has lanes
+
+
 def test_bad_map_tensors_are_refused() -> None:
     points, valid, types = _scene()
     with pytest.raises(LaneInputError, match="map_points"):
@@ -288,12 +296,18 @@ def test_bad_lane_choice_weight(value: float) -> None:
         WomdCVAETrainConfig(lane_choice_weight=value)
 
 
-def test_lane_preset_differs_only_in_the_decoder() -> None:
+def test_lane_preset_is_the_predicted_preset_with_the_lane_decoder() -> None:
     lane = load_preset("womd-small-lane")
     base = load_preset("womd-small-predicted")
     assert lane.model.decoder_output == "lane"
     assert dataclasses.replace(lane.model, decoder_output="acceleration") == base.model
     assert lane.data == base.data
+    assert (lane.cvae.energy_weight, lane.cvae.lane_choice_weight) == (20.0, 10.0)
+    assert dataclasses.replace(lane.cvae, epochs=base.cvae.epochs, energy_weight=0.0,
+                               lane_choice_weight=1.0) == base.cvae
+    # The paper presets keep the acceleration decoder.
+    for name in ("womd", "womd-small", "womd-tiny"):
+        assert load_preset(name).model.decoder_output == "acceleration"
 
 
 def test_lane_checkpoint_with_another_decoder_is_refused(tmp_path) -> None:  # noqa: ANN001
