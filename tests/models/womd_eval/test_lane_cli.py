@@ -18,6 +18,7 @@ from models.womd.presets import PRESETS_DIR, load_preset
 from models.womd.train_biaser import train_womd_biaser
 from models.womd.train_cvae import train_womd_cvae
 from rapcli.main import app
+from tests.models.womd_eval.cli_checks import one_line_exit_2
 
 runner = CliRunner()
 
@@ -41,14 +42,6 @@ def lane_cvae(fixture_shards: Path, tmp_path_factory: pytest.TempPathFactory) ->
     return out
 
 
-def _one_line_exit_2(result, *words: str) -> None:  # type: ignore[no-untyped-def]
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output, result.output
-    errors = [line for line in result.output.splitlines()
-              if line.lower().startswith("error")]
-    assert len(errors) == 1, result.output
-    for word in words:
-        assert word in errors[0], errors[0]
 
 
 def test_lane_cvae_trains_a_biaser_and_evaluates(lane_cvae: Path, fixture_shards: Path,
@@ -79,7 +72,7 @@ def test_biaser_refuses_a_cvae_of_the_other_decoder(
     result = runner.invoke(app, ["train", "biaser", "--preset", preset, "--cvae", str(cvae),
                                  "--data", str(fixture_shards), "--out", str(out),
                                  "--no-progress"])
-    _one_line_exit_2(result, "model.decoder_output")
+    one_line_exit_2(result, "model.decoder_output")
     assert not out.exists()
 
 
@@ -92,5 +85,5 @@ def test_preset_with_bad_lane_options_is_refused(field: str, value: float,
     result = runner.invoke(app, ["train", "cvae", "--preset", str(bad), "--data",
                                  str(fixture_shards), "--val-data", str(fixture_shards),
                                  "--out", str(out), "--no-progress"])
-    _one_line_exit_2(result, f"model.{field}", "lane-preset.json")
+    one_line_exit_2(result, f"model.{field}", "lane-preset.json")
     assert not out.exists()

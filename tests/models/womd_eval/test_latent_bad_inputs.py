@@ -16,6 +16,7 @@ from typer.testing import CliRunner
 from models.womd.presets import PRESETS_DIR, load_preset
 from models.womd.train_cvae import train_womd_cvae
 from rapcli.main import app
+from tests.models.womd_eval.cli_checks import one_line_exit_2
 from tests.models.womd_eval.stub import make_batch, write_futures_file
 
 runner = CliRunner()
@@ -30,16 +31,6 @@ def mixture_cvae(fixture_shards: Path, tmp_path_factory: pytest.TempPathFactory)
     return out
 
 
-def _one_line_exit_2(result, *words: str) -> None:  # type: ignore[no-untyped-def]
-    """Exit 2, no traceback, one error line holding ``words`` (option errors of the CLI
-    parser come with its two usage lines)."""
-    assert result.exit_code == 2, result.output
-    assert "Traceback" not in result.output, result.output
-    errors = [line for line in result.output.splitlines()
-              if line.lower().startswith("error")]
-    assert len(errors) == 1, result.output
-    for word in words:
-        assert word in errors[0], errors[0]
 
 
 @pytest.mark.parametrize("preset, which", [("womd-tiny", "mixture"),
@@ -52,7 +43,7 @@ def test_biaser_refuses_a_cvae_of_the_other_latent(
     result = runner.invoke(app, ["train", "biaser", "--preset", preset, "--cvae", str(cvae),
                                  "--data", str(fixture_shards), "--out", str(out),
                                  "--no-progress"])
-    _one_line_exit_2(result, "model.")
+    one_line_exit_2(result, "model.")
     assert "latent" in result.output or "components" in result.output
     assert not out.exists()
 
@@ -68,7 +59,7 @@ def test_preset_with_no_components_is_refused(k: int, fixture_shards: Path,
     result = runner.invoke(app, ["train", "cvae", "--preset", str(bad), "--data",
                                  str(fixture_shards), "--val-data", str(fixture_shards),
                                  "--out", str(out), "--no-progress"])
-    _one_line_exit_2(result, "model.components", "bad-preset.json")
+    one_line_exit_2(result, "model.components", "bad-preset.json")
     assert not out.exists()
 
 
@@ -82,5 +73,5 @@ def test_futures_of_other_scenes_are_refused(tiny_pair: tuple[Path, Path], fixtu
     result = runner.invoke(app, ["eval", "--cvae", str(tiny_pair[0]), "--biaser",
                                  str(tiny_pair[1]), "--data", str(fixture_shards), "--futures",
                                  str(other), "--out", str(out), "--no-progress"])
-    _one_line_exit_2(result, "other-futures.parquet", "none of its 3 future sets")
+    one_line_exit_2(result, "other-futures.parquet", "none of its 3 future sets")
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
